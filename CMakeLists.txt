@@ -1,0 +1,75 @@
+cmake_minimum_required(VERSION 3.18)
+project(lbmpc VERSION 0.1.0 LANGUAGES C CXX)
+
+option(LBMPC_BUILD_PYTHON "Build the pybind11 module lbmpc._core" ON)
+option(LBMPC_BUILD_TESTS "Build the C++ unit tests (GoogleTest, run by ctest)" OFF)
+option(LBMPC_BUILD_BENCH "Build the C++ benchmarks in bench/" OFF)
+option(LBMPC_SANITIZE "Build everything with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(LBMPC_NATIVE "Compile for this machine's CPU (-march=native); turn off for portable wheels" ON)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+if(LBMPC_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(LBMPC_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+find_package(Eigen3 3.4 QUIET NO_MODULE)
+if(NOT Eigen3_FOUND)
+  message(FATAL_ERROR "Eigen 3.4 not found. On Debian/Ubuntu: apt-get install libeigen3-dev "
+                      "(or set Eigen3_DIR to a folder with Eigen3Config.cmake).")
+endif()
+find_package(nlohmann_json 3.10 QUIET)
+if(NOT nlohmann_json_FOUND)
+  message(FATAL_ERROR "nlohmann_json not found. On Debian/Ubuntu: apt-get install nlohmann-json3-dev.")
+endif()
+
+include(cmake/osqp.cmake)
+
+# ---- the C++ core: one library, sources listed explicitly -------------------------------------------
+add_library(lbmpc_core STATIC
+  cpp/src/arm_params.cpp
+  cpp/src/arm.cpp
+  cpp/src/safetensors.cpp
+  cpp/src/lstm.cpp
+  cpp/src/condenser.cpp
+  cpp/src/osqp_qp.cpp
+  cpp/src/controller.cpp
+)
+target_include_directories(lbmpc_core PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")
+target_link_libraries(lbmpc_core PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json osqp::osqp)
+target_compile_options(lbmpc_core PRIVATE -Wall -Wextra -Wpedantic)
+set_target_properties(lbmpc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+# ---- Python module -------------------------------------------------------------------------------
+if(LBMPC_BUILD_PYTHON)
+  find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core
+    cpp/bindings/module.cpp
+    cpp/bindings/bind_arm.cpp
+    cpp/bindings/bind_lstm.cpp
+    cpp/bindings/bind_controller.cpp
+  )
+  target_link_libraries(_core PRIVATE lbmpc_core)
+  target_compile_options(_core PRIVATE -Wall -Wextra)
+  install(TARGETS _core LIBRARY DESTINATION lbmpc)
+endif()
+
+# ---- C++ tests and benchmarks ----------------------------------------------------------------------
+if(LBMPC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests/cpp)
+endif()
+if(LBMPC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,1 @@
+# C++ benchmarks (targets are added by their issues; make bench runs them)

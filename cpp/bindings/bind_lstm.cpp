@@ -1,0 +1,5 @@
+#include "module.hpp"
+
+namespace lbmpc::bindings {
+void bind_lstm(pybind11::module_& /*m*/) {}
+}  // namespace lbmpc::bindings

@@ -1,0 +1,8 @@
+#include "module.hpp"
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "lbmpc C++ core: flexible arm model, LSTM forward pass, condensed MPC with OSQP";
+  lbmpc::bindings::bind_arm(m);
+  lbmpc::bindings::bind_lstm(m);
+  lbmpc::bindings::bind_controller(m);
+}

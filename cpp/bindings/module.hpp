@@ -1,0 +1,11 @@
+#pragma once
+// Declarations shared by the binding files of lbmpc._core. Bindings only declare; logic lives in cpp/src.
+#include <pybind11/pybind11.h>
+
+namespace lbmpc::bindings {
+
+void bind_arm(pybind11::module_& m);         ///< ArmParams, FlexibleArm (bind_arm.cpp)
+void bind_lstm(pybind11::module_& m);        ///< Lstm (bind_lstm.cpp)
+void bind_controller(pybind11::module_& m);  ///< MpcSettings, Controller (bind_controller.cpp)
+
+}  // namespace lbmpc::bindings

@@ -1,0 +1,2 @@
+// placeholder: filled by its issue
+namespace lbmpc {}
