@@ -1,0 +1,80 @@
+#pragma once
+#include <Eigen/Core>
+
+#include "lbmpc/arm_params.hpp"
+
+namespace lbmpc {
+
+class FlexibleArm;
+
+/// Mutable scratch memory for the allocation-free FlexibleArm calls; sized once for one arm.
+class ArmWorkspace {
+ public:
+  explicit ArmWorkspace(const FlexibleArm& arm);
+  // Implementation-defined buffers (RK4 stages, Jacobians, factorizations) follow.
+  struct Buffers;
+  ~ArmWorkspace();
+  ArmWorkspace(ArmWorkspace&&) noexcept;
+  ArmWorkspace& operator=(ArmWorkspace&&) noexcept;
+  Buffers& buffers() { return *buffers_; }
+
+ private:
+  Buffers* buffers_;
+};
+
+/// Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m] (rad, rad, m of modal tip
+/// deflection), x = [q, qdot] (nx = 2 nq), u = the two joint torques [N m]. M(q) qdd + h(q,qd) + K q + D qd = B u.
+/// Constant model: all modal integrals are computed in the constructor.
+class FlexibleArm {
+ public:
+  explicit FlexibleArm(const ArmParams& params);  ///< validates params (std::invalid_argument)
+
+  const ArmParams& params() const { return params_; }
+  int nq() const { return 2 + params_.n_modes; }
+  int nx() const { return 2 * nq(); }
+  int nu() const { return 2; }
+
+  /// M(q), nq x nq, symmetric positive definite.
+  Eigen::MatrixXd mass_matrix(const Eigen::Ref<const Eigen::VectorXd>& q) const;
+  /// h(q, qd) = Mdot qd - 1/2 d/dq (qd' M qd): Coriolis and centrifugal terms only, nq.
+  Eigen::VectorXd bias(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>& qd) const;
+  /// K, nq x nq [N m^2 / m^2 ...]: nonzero only on the modal block.
+  const Eigen::MatrixXd& stiffness_matrix() const { return stiffness_; }
+  /// D, nq x nq: modal damping 2 zeta omega_i on the modal block, zero on the joints.
+  const Eigen::MatrixXd& damping_matrix() const { return damping_; }
+  /// Locked-joint natural frequencies of the modal subsystem [rad/s], n_modes, ascending.
+  Eigen::VectorXd natural_frequencies() const;
+
+  /// xdot = f(x, u), nx.
+  Eigen::VectorXd dynamics(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u) const;
+  /// One RK4 step of length dt [s] (split into `substeps` equal RK4 steps), input held constant.
+  Eigen::VectorXd step(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
+                       double dt, int substeps = 1) const;
+  /// Exact Jacobians of step(): A = d x_next / d x (nx x nx), B = d x_next / d u (nx x 2).
+  void linearize(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u, double dt,
+                 int substeps, Eigen::MatrixXd& A, Eigen::MatrixXd& B) const;
+  /// Tip of the flexible link in the base frame [m], 2.
+  Eigen::Vector2d tip_position(const Eigen::Ref<const Eigen::VectorXd>& x) const;
+  /// d tip_position / d x, 2 x nx (zero on the velocity columns).
+  Eigen::MatrixXd tip_jacobian(const Eigen::Ref<const Eigen::VectorXd>& x) const;
+  /// T + V = 1/2 qd' M qd + 1/2 q' K q [J].
+  double energy(const Eigen::Ref<const Eigen::VectorXd>& x) const;
+
+  // ---- allocation-free versions for the control loop (no checks beyond debug asserts) ----
+  void step_into(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u, double dt,
+                 int substeps, Eigen::Ref<Eigen::VectorXd> x_next, ArmWorkspace& ws) const;
+  /// x_next = step(x, u) together with its Jacobians A (nx x nx) and B (nx x 2).
+  void linearize_into(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u, double dt,
+                      int substeps, Eigen::Ref<Eigen::VectorXd> x_next, Eigen::Ref<Eigen::MatrixXd> A,
+                      Eigen::Ref<Eigen::MatrixXd> B, ArmWorkspace& ws) const;
+  void tip_position_into(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::Vector2d> p) const;
+  void tip_jacobian_into(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::MatrixXd> J) const;
+
+ private:
+  ArmParams params_;
+  Eigen::MatrixXd stiffness_;
+  Eigen::MatrixXd damping_;
+  // Modal integrals and mode-shape data follow (implementation).
+};
+
+}  // namespace lbmpc
