@@ -39,6 +39,7 @@ include(cmake/osqp.cmake)
 add_library(lbmpc_core STATIC
   cpp/src/arm_params.cpp
   cpp/src/arm.cpp
+  cpp/src/cantilever_modes.cpp
   cpp/src/safetensors.cpp
   cpp/src/lstm.cpp
   cpp/src/condenser.cpp

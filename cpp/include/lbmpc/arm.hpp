@@ -2,6 +2,7 @@
 #include <Eigen/Core>
 
 #include "lbmpc/arm_params.hpp"
+#include "lbmpc/cantilever_modes.hpp"
 
 namespace lbmpc {
 
@@ -27,6 +28,10 @@ class ArmWorkspace {
 /// Constant model: all modal integrals are computed in the constructor.
 class FlexibleArm {
  public:
+  static constexpr int kMaxModes = 4;                ///< largest supported n_modes
+  static constexpr int kMaxPositions = 2 + kMaxModes;  ///< largest nq
+  static constexpr int kMaxStates = 2 * kMaxPositions;  ///< largest nx
+
   explicit FlexibleArm(const ArmParams& params);  ///< validates params (std::invalid_argument)
 
   const ArmParams& params() const { return params_; }
@@ -74,7 +79,15 @@ class FlexibleArm {
   ArmParams params_;
   Eigen::MatrixXd stiffness_;
   Eigen::MatrixXd damping_;
-  // Modal integrals and mode-shape data follow (implementation).
+  BeamModalIntegrals beam_;                // modal integrals of link 2 (beam plus payload)
+  Eigen::VectorXd natural_frequencies_;    // locked-joint frequencies [rad/s], n_modes
+
+  void evaluate_dynamics(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
+                         Eigen::Ref<Eigen::VectorXd> xdot, ArmWorkspace::Buffers& b) const;
+  void evaluate_dynamics_linearized(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                    const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> xdot,
+                                    Eigen::Ref<Eigen::MatrixXd> f_x, Eigen::Ref<Eigen::MatrixXd> f_u,
+                                    ArmWorkspace::Buffers& b) const;
 };
 
 }  // namespace lbmpc
