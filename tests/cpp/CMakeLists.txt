@@ -3,6 +3,7 @@ include(GoogleTest)
 
 add_executable(lbmpc_cpp_tests
   test_osqp.cpp
+  test_arm.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)

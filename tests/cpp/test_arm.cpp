@@ -1,0 +1,333 @@
+// FlexibleArm against independent truths: finite differences of its own outputs, energy balance, the beam's
+// boundary conditions; plus input validation and the allocation-free control-loop calls.
+#include <gtest/gtest.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <random>
+#include <stdexcept>
+
+#include "lbmpc/arm.hpp"
+#include "lbmpc/cantilever_modes.hpp"
+
+// ---- heap allocation counter (glibc, not under AddressSanitizer, which owns malloc itself) ---------------
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
+#define LBMPC_COUNT_MALLOC 1
+extern "C" void* __libc_malloc(std::size_t size);
+namespace {
+std::atomic<bool> counting_mallocs{false};
+std::atomic<long> malloc_count{0};
+}  // namespace
+extern "C" void* malloc(std::size_t size) {
+  if (counting_mallocs.load(std::memory_order_relaxed)) malloc_count.fetch_add(1, std::memory_order_relaxed);
+  return __libc_malloc(size);
+}
+#endif
+
+namespace {
+
+using lbmpc::ArmParams;
+using lbmpc::ArmWorkspace;
+using lbmpc::FlexibleArm;
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+
+ArmParams params_with(int n_modes, double damping_ratio = 0.01) {
+  ArmParams p;
+  p.n_modes = n_modes;
+  p.damping_ratio = damping_ratio;
+  return p;
+}
+
+/// Angles of order `angle` rad, modal tip deflections of order `deflection` m, rates of order `rate`.
+VectorXd random_state(const FlexibleArm& arm, std::mt19937_64& rng, double angle = 1.5, double deflection = 0.05,
+                      double rate = 1.0) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const int nq = arm.nq();
+  VectorXd x(arm.nx());
+  for (int i = 0; i < nq; ++i) {
+    const bool joint = i < 2;
+    x[i] = unit(rng) * (joint ? angle : deflection);
+    x[nq + i] = unit(rng) * rate * (joint ? 1.0 : deflection);
+  }
+  return x;
+}
+
+double max_abs(const MatrixXd& a) { return a.cwiseAbs().maxCoeff(); }
+
+class ArmModes : public ::testing::TestWithParam<int> {};
+INSTANTIATE_TEST_SUITE_P(NModes, ArmModes, ::testing::Values(1, 2, 3, 4));
+
+TEST_P(ArmModes, MassMatrixSymmetricPositiveDefinite) {
+  const FlexibleArm arm(params_with(GetParam()));
+  std::mt19937_64 rng(1);
+  for (int trial = 0; trial < 20; ++trial) {
+    const VectorXd q = random_state(arm, rng, 3.14, 0.3).head(arm.nq());
+    const MatrixXd M = arm.mass_matrix(q);
+    EXPECT_LE(max_abs(M - M.transpose()), 1e-12 * max_abs(M));
+    const Eigen::LLT<MatrixXd> llt(M);
+    EXPECT_EQ(llt.info(), Eigen::Success);
+  }
+}
+
+TEST_P(ArmModes, BiasEqualsChristoffelTermsOfMassMatrix) {
+  const FlexibleArm arm(params_with(GetParam()));
+  const int nq = arm.nq();
+  std::mt19937_64 rng(2);
+  for (int trial = 0; trial < 5; ++trial) {
+    const VectorXd x = random_state(arm, rng, 1.5, 0.2, 2.0);
+    const VectorXd q = x.head(nq), qd = x.tail(nq);
+    MatrixXd m_dot = MatrixXd::Zero(nq, nq);
+    VectorXd half_gradient(nq);  // 1/2 d/dq_i (qd' M qd)
+    const double eps = 1e-6;
+    for (int k = 0; k < nq; ++k) {
+      VectorXd e = VectorXd::Zero(nq);
+      e[k] = eps;
+      const MatrixXd dM = (arm.mass_matrix(q + e) - arm.mass_matrix(q - e)) / (2 * eps);
+      m_dot += dM * qd[k];
+      half_gradient[k] = 0.5 * qd.dot(dM * qd);
+    }
+    const VectorXd expected = m_dot * qd - half_gradient;
+    EXPECT_LE(max_abs(arm.bias(q, qd) - expected), 1e-6 * max_abs(expected));
+  }
+}
+
+TEST_P(ArmModes, EnergyConservedWithoutInputAndDamping) {
+  const FlexibleArm arm(params_with(GetParam(), 0.0));
+  std::mt19937_64 rng(3);
+  VectorXd x = random_state(arm, rng);
+  const double e0 = arm.energy(x);
+  ArmWorkspace ws(arm);
+  VectorXd next(arm.nx());
+  const VectorXd u = VectorXd::Zero(2);
+  for (int k = 0; k < 20000; ++k) {  // 20 s at dt = 1e-3
+    arm.step_into(x, u, 1e-3, 1, next, ws);
+    x = next;
+  }
+  EXPECT_LT(std::abs(arm.energy(x) - e0), 1e-6 * e0);
+}
+
+TEST_P(ArmModes, EnergyChangeEqualsWorkOfJointTorques) {
+  const FlexibleArm arm(params_with(GetParam(), 0.0));
+  std::mt19937_64 rng(4);
+  VectorXd x = random_state(arm, rng, 1.5, 0.02, 0.3);
+  const VectorXd u = (VectorXd(2) << 15.0, -8.0).finished();
+  const double dt = 1e-3;
+  const int n = 2000;  // even: composite Simpson's rule over the power samples
+  const int nq = arm.nq();
+  const double e0 = arm.energy(x);
+  double work = u.dot(x.segment(nq, 2));
+  for (int k = 1; k <= n; ++k) {
+    x = arm.step(x, u, dt);
+    const double power = u.dot(x.segment(nq, 2));
+    work += (k == n ? 1.0 : (k % 2 ? 4.0 : 2.0)) * power;
+  }
+  work *= dt / 3.0;
+  EXPECT_GT(std::abs(work), 1.0);
+  EXPECT_LT(std::abs(arm.energy(x) - e0 - work), 1e-6 * std::abs(work));
+}
+
+TEST_P(ArmModes, LinearizeMatchesCentralDifferencesOfStep) {
+  const FlexibleArm arm(params_with(GetParam()));
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  const double dt = 0.01, eps = 1e-6;
+  for (int substeps : {1, 3}) {
+    const VectorXd x = random_state(arm, rng, 1.5, 0.1, 1.5);
+    const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
+    MatrixXd A, B;
+    arm.linearize(x, u, dt, substeps, A, B);
+    MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
+    for (int k = 0; k < arm.nx(); ++k) {
+      VectorXd e = VectorXd::Zero(arm.nx());
+      e[k] = eps;
+      A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
+    }
+    for (int k = 0; k < 2; ++k) {
+      VectorXd e = VectorXd::Zero(2);
+      e[k] = eps;
+      B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / (2 * eps);
+    }
+    EXPECT_LE(max_abs(A - A_fd), 1e-6 * max_abs(A_fd)) << "substeps " << substeps;
+    EXPECT_LE(max_abs(B - B_fd), 1e-6 * max_abs(B_fd)) << "substeps " << substeps;
+  }
+}
+
+TEST_P(ArmModes, LinearizeIntoAgreesWithStepInto) {
+  const FlexibleArm arm(params_with(GetParam()));
+  std::mt19937_64 rng(6);
+  const VectorXd x = random_state(arm, rng);
+  const VectorXd u = (VectorXd(2) << 2.0, -3.0).finished();
+  ArmWorkspace ws(arm);
+  VectorXd from_step(arm.nx()), from_linearize(arm.nx());
+  MatrixXd A(arm.nx(), arm.nx()), B(arm.nx(), 2);
+  arm.step_into(x, u, 0.01, 2, from_step, ws);
+  arm.linearize_into(x, u, 0.01, 2, from_linearize, A, B, ws);
+  EXPECT_LE(max_abs(from_step - from_linearize), 1e-14);
+}
+
+TEST_P(ArmModes, TipPositionAtZeroDeflectionIsRigidKinematics) {
+  const FlexibleArm arm(params_with(GetParam()));
+  const ArmParams& p = arm.params();
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> angle(-3.14, 3.14);
+  for (int trial = 0; trial < 10; ++trial) {
+    VectorXd x = VectorXd::Zero(arm.nx());
+    x[0] = angle(rng);
+    x[1] = angle(rng);
+    x.tail(arm.nq()).setConstant(0.7);  // velocities do not move the tip
+    const Eigen::Vector2d tip = arm.tip_position(x);
+    EXPECT_NEAR(tip[0], p.L1 * std::cos(x[0]) + p.L2 * std::cos(x[0] + x[1]), 1e-14);
+    EXPECT_NEAR(tip[1], p.L1 * std::sin(x[0]) + p.L2 * std::sin(x[0] + x[1]), 1e-14);
+  }
+}
+
+TEST_P(ArmModes, TipJacobianMatchesFiniteDifferences) {
+  const FlexibleArm arm(params_with(GetParam()));
+  std::mt19937_64 rng(8);
+  const double eps = 1e-6;
+  for (int trial = 0; trial < 5; ++trial) {
+    const VectorXd x = random_state(arm, rng, 1.5, 0.2);
+    const MatrixXd J = arm.tip_jacobian(x);
+    for (int k = 0; k < arm.nx(); ++k) {
+      VectorXd e = VectorXd::Zero(arm.nx());
+      e[k] = eps;
+      const Eigen::Vector2d column = (arm.tip_position(x + e) - arm.tip_position(x - e)) / (2 * eps);
+      EXPECT_LE((J.col(k) - column).cwiseAbs().maxCoeff(), 1e-8) << "column " << k;
+    }
+  }
+}
+
+// The frequency-equation roots must make the mode shapes satisfy all four boundary conditions of the
+// clamped beam with a tip mass: phi(0) = phi'(0) = 0, phi''(L) = 0 (no moment) and the shear balance
+// EI phi'''(L) = -omega^2 m_tip phi(L) with omega^2 = EI b^4 / rhoA. Derivatives by differences of the
+// shape and curvature functions.
+TEST(CantileverModes, ShapesSatisfyTipMassBoundaryConditions) {
+  const double L = 1.7, rhoA = 54.98, tip_mass = 10.0;
+  const lbmpc::CantileverModes modes(L, tip_mass / (rhoA * L), 4);
+  const double h = 1e-5;
+  for (int i = 0; i < modes.size(); ++i) {
+    const double b = modes.beta()[i] / L;
+    EXPECT_NEAR(modes.shape(i, L), 1.0, 1e-13);
+    EXPECT_NEAR(modes.shape(i, 0.0), 0.0, 1e-13);
+    EXPECT_NEAR((modes.shape(i, h) - modes.shape(i, -h)) / (2 * h), 0.0, 1e-8);
+    EXPECT_NEAR(modes.curvature(i, L) / (b * b), 0.0, 1e-12);
+    const double third_derivative = (modes.curvature(i, L + h) - modes.curvature(i, L - h)) / (2 * h);
+    const double shear_balance = third_derivative + tip_mass / rhoA * std::pow(b, 4) * modes.shape(i, L);
+    EXPECT_NEAR(shear_balance / std::pow(b, 3), 0.0, 1e-6) << "mode " << i;
+    // phi'''' = b^4 phi inside the beam
+    const double s = 0.37 * L;
+    const double fourth = (modes.curvature(i, s + 1e-4) - 2 * modes.curvature(i, s) + modes.curvature(i, s - 1e-4)) / 1e-8;
+    EXPECT_NEAR(fourth / std::pow(b, 4), modes.shape(i, s), 1e-5) << "mode " << i;
+  }
+}
+
+TEST(FlexibleArm, LockedJointFrequenciesMatchKAndMassBlock) {
+  const FlexibleArm arm(params_with(4));
+  const int m = 4;
+  const MatrixXd M = arm.mass_matrix(VectorXd::Zero(arm.nq())).bottomRightCorner(m, m);
+  const MatrixXd K = arm.stiffness_matrix().bottomRightCorner(m, m);
+  const Eigen::GeneralizedSelfAdjointEigenSolver<MatrixXd> eigen(K, M);
+  const VectorXd omega = arm.natural_frequencies();
+  for (int i = 0; i < m; ++i) EXPECT_NEAR(omega[i], std::sqrt(eigen.eigenvalues()[i]), 1e-12 * omega[i]);
+  EXPECT_NEAR(omega[0], 0.5567, 1e-3);
+}
+
+// ---- ArmParams -----------------------------------------------------------------------------------------
+
+TEST(ArmParams, PerturbedScalesInertiaAndStiffnessByExactlyOnePlusMinusLevel) {
+  const ArmParams p;
+  const double level = 0.2;
+  const ArmParams a = p.perturbed(level, 42);
+  EXPECT_EQ(a.L1, p.L1);
+  EXPECT_EQ(a.L2, p.L2);
+  EXPECT_EQ(a.n_modes, p.n_modes);
+  const double original[] = {p.m_L1, p.J_L1, p.I_h, p.rhoA, p.EI, p.M_j, p.I_j, p.m_L2};
+  const double scaled[] = {a.m_L1, a.J_L1, a.I_h, a.rhoA, a.EI, a.M_j, a.I_j, a.m_L2};
+  for (int i = 0; i < 8; ++i) {
+    const bool up = scaled[i] == original[i] * (1 + level);
+    const bool down = scaled[i] == original[i] * (1 - level);
+    EXPECT_TRUE(up || down) << "parameter " << i;
+  }
+  EXPECT_EQ(a.fingerprint(), p.perturbed(level, 42).fingerprint());
+  int differing_seeds = 0;
+  for (std::uint64_t seed = 0; seed < 10; ++seed)
+    differing_seeds += p.perturbed(level, seed).fingerprint() != p.perturbed(level, seed + 1).fingerprint();
+  EXPECT_GE(differing_seeds, 8);
+  EXPECT_THROW(p.perturbed(1.0, 0), std::invalid_argument);
+  EXPECT_THROW(p.perturbed(-0.1, 0), std::invalid_argument);
+}
+
+TEST(ArmParams, ValidateNamesTheBadParameter) {
+  ArmParams p;
+  p.EI = -1.0;
+  try {
+    p.validate();
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("EI"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("-1"), std::string::npos);
+  }
+  p = ArmParams();
+  p.n_modes = 5;
+  EXPECT_THROW(FlexibleArm{p}, std::invalid_argument);
+  p = ArmParams();
+  p.damping_ratio = -0.1;
+  EXPECT_THROW(FlexibleArm{p}, std::invalid_argument);
+  p = ArmParams();
+  p.m_L2 = std::nan("");
+  EXPECT_THROW(FlexibleArm{p}, std::invalid_argument);
+}
+
+TEST(FlexibleArm, RejectsBadInput) {
+  const FlexibleArm arm(params_with(2));
+  const VectorXd x = VectorXd::Zero(arm.nx()), u = VectorXd::Zero(2);
+  VectorXd nan_x = x;
+  nan_x[3] = std::nan("");
+  MatrixXd A, B;
+  EXPECT_THROW(arm.step(VectorXd::Zero(3), u, 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step(nan_x, u, 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step(x, VectorXd::Zero(3), 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step(x, u, 0.0), std::invalid_argument);
+  EXPECT_THROW(arm.step(x, u, 0.01, 0), std::invalid_argument);
+  EXPECT_THROW(arm.linearize(x, u, -0.01, 1, A, B), std::invalid_argument);
+  EXPECT_THROW(arm.dynamics(nan_x, u), std::invalid_argument);
+  EXPECT_THROW(arm.mass_matrix(VectorXd::Zero(2)), std::invalid_argument);
+  EXPECT_THROW(arm.bias(VectorXd::Zero(4), VectorXd::Zero(5)), std::invalid_argument);
+  EXPECT_THROW(arm.tip_position(nan_x), std::invalid_argument);
+  EXPECT_THROW(arm.tip_jacobian(VectorXd::Zero(9)), std::invalid_argument);
+  EXPECT_THROW(arm.energy(nan_x), std::invalid_argument);
+}
+
+#ifdef LBMPC_COUNT_MALLOC
+TEST_P(ArmModes, ControlLoopCallsDoNotAllocate) {
+  const FlexibleArm arm(params_with(GetParam()));
+  ArmWorkspace ws(arm);
+  std::mt19937_64 rng(9);
+  const VectorXd x = random_state(arm, rng);
+  const VectorXd u = (VectorXd(2) << 1.0, 2.0).finished();
+  VectorXd next(arm.nx());
+  MatrixXd A(arm.nx(), arm.nx()), B(arm.nx(), 2), J(2, arm.nx());
+  Eigen::Vector2d tip;
+  malloc_count = 0;
+  counting_mallocs = true;
+  for (int k = 0; k < 3; ++k) {
+    arm.step_into(x, u, 0.01, 2, next, ws);
+    arm.linearize_into(x, u, 0.01, 2, next, A, B, ws);
+    arm.tip_position_into(x, tip);
+    arm.tip_jacobian_into(x, J);
+  }
+  counting_mallocs = false;
+  EXPECT_EQ(malloc_count.load(), 0);
+  counting_mallocs = true;  // the counter does see the allocating public call
+  const VectorXd allocated = arm.step(x, u, 0.01);
+  counting_mallocs = false;
+  EXPECT_GT(malloc_count.load(), 0);
+  EXPECT_TRUE(next.allFinite() && A.allFinite() && B.allFinite() && J.allFinite() && tip.allFinite());
+}
+#endif
+
+}  // namespace
