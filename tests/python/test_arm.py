@@ -151,12 +151,7 @@ def test_dynamics_solves_equations_of_motion(arm):
     xdot = arm.dynamics(x, u)
     np.testing.assert_array_equal(xdot[: arm.nq], qd)
     generalized_force = np.concatenate([u, np.zeros(arm.n_modes)])
-    lhs = (
-        arm.mass_matrix(q) @ xdot[arm.nq :]
-        + arm.bias(q, qd)
-        + arm.stiffness_matrix() @ q
-        + arm.damping_matrix() @ qd
-    )
+    lhs = arm.mass_matrix(q) @ xdot[arm.nq :] + arm.bias(q, qd) + arm.stiffness_matrix() @ q + arm.damping_matrix() @ qd
     np.testing.assert_allclose(lhs, generalized_force, rtol=0, atol=1e-10 * max(1.0, np.abs(u).max()))
 
 
@@ -188,10 +183,7 @@ def test_tip_jacobian_matches_finite_differences(arm):
         x = random_state(arm, rng, deflection=0.2)
         J = arm.tip_jacobian(x)
         J_fd = np.column_stack(
-            [
-                (arm.tip_position(x + eps * e) - arm.tip_position(x - eps * e)) / (2 * eps)
-                for e in np.eye(arm.nx)
-            ]
+            [(arm.tip_position(x + eps * e) - arm.tip_position(x - eps * e)) / (2 * eps) for e in np.eye(arm.nx)]
         )
         assert J.shape == (2, arm.nx)
         np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8)
@@ -236,9 +228,7 @@ def test_damping_matrix_is_modal(arm):
     K, D = arm.stiffness_matrix(), arm.damping_matrix()
     assert not K[:2].any() and not K[:, :2].any() and not D[:2].any() and not D[:, :2].any()
     omega2, V = eigh(K[modal, modal], M_phi)
-    np.testing.assert_allclose(
-        V.T @ D[modal, modal] @ V, np.diag(2 * 0.03 * np.sqrt(omega2)), rtol=0, atol=1e-9
-    )
+    np.testing.assert_allclose(V.T @ D[modal, modal] @ V, np.diag(2 * 0.03 * np.sqrt(omega2)), rtol=0, atol=1e-9)
 
 
 def test_energy_definition(arm):
@@ -298,9 +288,7 @@ def test_perturbed_seeds_differ():
     p = lbmpc.ArmParams()
     draws = {tuple(getattr(p.perturbed(0.2, seed), n) for n in PERTURBED) for seed in range(10)}
     assert len(draws) > 5
-    signs = np.array(
-        [[getattr(p.perturbed(0.2, seed), n) > getattr(p, n) for n in PERTURBED] for seed in range(200)]
-    )
+    signs = np.array([[getattr(p.perturbed(0.2, seed), n) > getattr(p, n) for n in PERTURBED] for seed in range(200)])
     assert 0.35 < signs.mean() < 0.65  # both signs drawn, about equally often
 
 
