@@ -14,7 +14,7 @@ def tip_rmse(tip: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     reference = np.asarray(reference, dtype=float)
     if tip.ndim != 2 or tip.shape[1] != 2 or tip.shape != reference.shape or tip.shape[0] < 1:
         raise ValueError(
-            f"tip, reference: expected two (n, 2) arrays of one shape, got {tip.shape} and {reference.shape}"
+            f"tip, reference: expected (n, 2) arrays of one shape, got {tip.shape} and {reference.shape}"
         )
     error = tip - reference
     if not np.all(np.isfinite(error)):
