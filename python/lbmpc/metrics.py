@@ -13,9 +13,7 @@ def tip_rmse(tip: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     tip = np.asarray(tip, dtype=float)
     reference = np.asarray(reference, dtype=float)
     if tip.ndim != 2 or tip.shape[1] != 2 or tip.shape != reference.shape or tip.shape[0] < 1:
-        raise ValueError(
-            f"tip, reference: expected (n, 2) arrays of one shape, got {tip.shape} and {reference.shape}"
-        )
+        raise ValueError(f"tip, reference: expected (n, 2) arrays of one shape, got {tip.shape} and {reference.shape}")
     error = tip - reference
     if not np.all(np.isfinite(error)):
         return {"rmse": float("inf"), "rmse_x": float("inf"), "rmse_y": float("inf"), "max_err": float("inf")}

@@ -1,7 +1,7 @@
 import numpy as np
 
 import lbmpc
-from lbmpc.closed_loop import run_closed_loop, reference_window
+from lbmpc.closed_loop import reference_window, run_closed_loop
 from lbmpc.plant import ActualPlant
 
 
