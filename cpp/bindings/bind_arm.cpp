@@ -132,10 +132,12 @@ void bind_arm(py::module_& m) {
           py::arg("x"), py::arg("u"), py::arg("dt"), py::arg("substeps") = 1,
           "exact Jacobians (A (nx, nx), B (nx, 2)) of step()")
       .def(
-          "tip_position", [](const FlexibleArm& a, const py::object& x) { return a.tip_position(to_vector(x, "x", a.nx())); },
+          "tip_position",
+          [](const FlexibleArm& a, const py::object& x) { return a.tip_position(to_vector(x, "x", a.nx())); },
           py::arg("x"), "tip position in the base frame [m], (2,)")
       .def(
-          "tip_jacobian", [](const FlexibleArm& a, const py::object& x) { return a.tip_jacobian(to_vector(x, "x", a.nx())); },
+          "tip_jacobian",
+          [](const FlexibleArm& a, const py::object& x) { return a.tip_jacobian(to_vector(x, "x", a.nx())); },
           py::arg("x"), "d tip_position / dx, (2, nx)")
       .def(
           "energy", [](const FlexibleArm& a, const py::object& x) { return a.energy(to_vector(x, "x", a.nx())); },

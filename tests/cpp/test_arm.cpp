@@ -220,7 +220,8 @@ TEST(CantileverModes, ShapesSatisfyTipMassBoundaryConditions) {
     EXPECT_NEAR(shear_balance / std::pow(b, 3), 0.0, 1e-6) << "mode " << i;
     // phi'''' = b^4 phi inside the beam
     const double s = 0.37 * L;
-    const double fourth = (modes.curvature(i, s + 1e-4) - 2 * modes.curvature(i, s) + modes.curvature(i, s - 1e-4)) / 1e-8;
+    const double d = 1e-4;
+    const double fourth = (modes.curvature(i, s + d) - 2 * modes.curvature(i, s) + modes.curvature(i, s - d)) / (d * d);
     EXPECT_NEAR(fourth / std::pow(b, 4), modes.shape(i, s), 1e-5) << "mode " << i;
   }
 }

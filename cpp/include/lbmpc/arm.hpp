@@ -43,7 +43,7 @@ class FlexibleArm {
   Eigen::MatrixXd mass_matrix(const Eigen::Ref<const Eigen::VectorXd>& q) const;
   /// h(q, qd) = Mdot qd - 1/2 d/dq (qd' M qd): Coriolis and centrifugal terms only, nq.
   Eigen::VectorXd bias(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>& qd) const;
-  /// K, nq x nq [N m^2 / m^2 ...]: nonzero only on the modal block.
+  /// K, nq x nq: EI int phi_i'' phi_j'' [N/m] on the modal block, zero on the joints.
   const Eigen::MatrixXd& stiffness_matrix() const { return stiffness_; }
   /// D, nq x nq: modal damping 2 zeta omega_i on the modal block, zero on the joints.
   const Eigen::MatrixXd& damping_matrix() const { return damping_; }

@@ -78,8 +78,8 @@ void rk4_integrate_linearized(const RhsLinearized& rhs_linearized, const Eigen::
         s.stage_u = a * s.slope_u;
       }
       rhs_linearized(s.stage, u, s.slope, s.f_x, s.f_u);
-      s.slope_x.noalias() = s.f_x * s.stage_x;
-      s.slope_u.noalias() = s.f_x * s.stage_u;
+      s.slope_x.noalias() = s.f_x.lazyProduct(s.stage_x);
+      s.slope_u.noalias() = s.f_x.lazyProduct(s.stage_u);
       s.slope_u += s.f_u;
       if (c == 0) {
         s.slope_sum = s.slope;
@@ -96,9 +96,9 @@ void rk4_integrate_linearized(const RhsLinearized& rhs_linearized, const Eigen::
     s.step_x = (h / 6.0) * s.slope_sum_x;
     s.step_x.diagonal().array() += 1.0;
     s.step_u = (h / 6.0) * s.slope_sum_u;
-    s.product_x.noalias() = s.step_x * s.total_x;
+    s.product_x.noalias() = s.step_x.lazyProduct(s.total_x);
     s.total_x = s.product_x;
-    s.product_u.noalias() = s.step_x * s.total_u;
+    s.product_u.noalias() = s.step_x.lazyProduct(s.total_u);
     s.total_u = s.product_u + s.step_u;
   }
   x_next = s.state;
