@@ -21,6 +21,11 @@ if(LBMPC_SANITIZE)
 endif()
 if(LBMPC_NATIVE)
   add_compile_options(-march=native)
+  # GCC 12 reports false -Wmaybe-uninitialized inside its own AVX-512 intrinsics (_mm512_undefined_*) whenever
+  # Eigen's vectorized kernels are instantiated with -march=native; fixed in GCC 13.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-maybe-uninitialized>)
+  endif()
 endif()
 
 find_package(Eigen3 3.4 QUIET NO_MODULE)
