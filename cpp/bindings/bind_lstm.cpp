@@ -1,5 +1,79 @@
+#include <pybind11/eigen.h>
+#include <pybind11/stl.h>
+
+#include "lbmpc/lstm.hpp"
+#include "lbmpc/safetensors.hpp"
 #include "module.hpp"
+#include "numpy_arrays.hpp"
 
 namespace lbmpc::bindings {
-void bind_lstm(pybind11::module_& /*m*/) {}
+
+namespace {
+
+std::string path_string(const py::object& path) {
+  return py::str(py::module_::import("os").attr("fspath")(path)).cast<std::string>();
+}
+
+}  // namespace
+
+void bind_lstm(py::module_& m) {
+  py::register_exception_translator([](std::exception_ptr p) {
+    try {
+      if (p) std::rethrow_exception(p);
+    } catch (const FileOpenError& e) {
+      PyErr_SetString(e.not_found() ? PyExc_FileNotFoundError : PyExc_OSError, e.what());
+    } catch (const FileFormatError& e) {
+      PyErr_SetString(PyExc_ValueError, e.what());
+    }
+  });
+
+  py::class_<Lstm>(m, "Lstm",
+                   "Residual LSTM forward pass (float32): raw feature window (window, n_in) -> raw residual (n_out,).")
+      .def_static(
+          "load", [](const py::object& path) { return Lstm::load(path_string(path)); }, py::arg("path"),
+          "Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError).")
+      .def_static(
+          "random",
+          [](const std::string& feature_set, int nx, int window, int hidden, int layers, double dt,
+             const std::string& nominal_fingerprint, std::uint64_t seed) {
+            LstmMetadata meta;
+            meta.feature_set = feature_set;
+            meta.nx = nx;
+            meta.window = window;
+            meta.hidden = hidden;
+            meta.layers = layers;
+            meta.dt = dt;
+            meta.nominal_fingerprint = nominal_fingerprint;
+            return Lstm::random(meta, seed);
+          },
+          py::kw_only(), py::arg("feature_set") = "paper", py::arg("nx") = 8, py::arg("window") = 5,
+          py::arg("hidden") = 64, py::arg("layers") = 2, py::arg("dt") = 0.01, py::arg("nominal_fingerprint") = "",
+          py::arg("seed") = 0, "Random weights and normalization (benchmarks, tests).")
+      .def(
+          "save", [](const Lstm& self, const py::object& path) { self.save(path_string(path)); }, py::arg("path"),
+          "Write the model in the format load() reads.")
+      .def(
+          "predict",
+          [](Lstm& self, const py::object& window) {
+            return self.predict(to_matrix(window, "window", self.window(), self.n_in()));
+          },
+          py::arg("window"), "Raw features (window, n_in), oldest row first -> raw residual dx (n_out,).")
+      .def_property_readonly("window", &Lstm::window)
+      .def_property_readonly("n_in", &Lstm::n_in)
+      .def_property_readonly("n_out", &Lstm::n_out)
+      .def_property_readonly("hidden", &Lstm::hidden)
+      .def_property_readonly("layers", &Lstm::layers)
+      .def_property_readonly("feature_set", [](const Lstm& self) { return self.metadata().feature_set; })
+      .def_property_readonly("nx", [](const Lstm& self) { return self.metadata().nx; })
+      .def_property_readonly("dt", [](const Lstm& self) { return self.metadata().dt; })
+      .def_property_readonly("nominal_fingerprint",
+                             [](const Lstm& self) { return self.metadata().nominal_fingerprint; })
+      .def_property_readonly("weight_bytes", &Lstm::weight_bytes, "float32 weight storage [bytes]")
+      .def("__repr__", [](const Lstm& self) {
+        return "Lstm(feature_set='" + self.metadata().feature_set + "', window=" + std::to_string(self.window()) +
+               ", n_in=" + std::to_string(self.n_in()) + ", n_out=" + std::to_string(self.n_out()) +
+               ", hidden=" + std::to_string(self.hidden()) + ", layers=" + std::to_string(self.layers()) + ")";
+      });
+}
+
 }  // namespace lbmpc::bindings

@@ -1,2 +1,360 @@
-// placeholder: filled by its issue
-namespace lbmpc {}
+#include "lbmpc/lstm.hpp"
+
+#include <cmath>
+#include <random>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+
+#include "lbmpc/safetensors.hpp"
+
+namespace lbmpc {
+
+namespace {
+
+constexpr int kMinHidden = 8, kMaxHidden = 1024, kMinLayers = 1, kMaxLayers = 3, kMinWindow = 1, kMaxWindow = 64;
+constexpr Eigen::Index kRowBlock = 256;  // rows of the input projection kept in L1 while the weights stream once
+
+void require_range(const char* name, int value, int lo, int hi) {
+  if (value < lo || value > hi) {
+    throw std::invalid_argument(std::string("LstmMetadata.") + name + ": expected " + std::to_string(lo) + ".." +
+                                std::to_string(hi) + ", got " + std::to_string(value));
+  }
+}
+
+std::string layer_name(const char* kind, int layer) { return std::string("lstm.") + kind + "_l" + std::to_string(layer); }
+
+// PyTorch stores the gate rows as [i, f, g, o]; we keep [i, f, o, g] so the three sigmoids are one contiguous block.
+// `source_block` of destination block b.
+constexpr int kTorchBlockOf[4] = {0, 1, 3, 2};
+
+Eigen::MatrixXf reorder_gates_from_torch(const Eigen::MatrixXf& torch_rows, int hidden) {
+  Eigen::MatrixXf out(torch_rows.rows(), torch_rows.cols());
+  for (int b = 0; b < 4; ++b) out.middleRows(b * hidden, hidden) = torch_rows.middleRows(kTorchBlockOf[b] * hidden, hidden);
+  return out;
+}
+
+Eigen::MatrixXf reorder_gates_to_torch(const Eigen::MatrixXf& our_rows, int hidden) {
+  Eigen::MatrixXf out(our_rows.rows(), our_rows.cols());
+  for (int b = 0; b < 4; ++b) out.middleRows(kTorchBlockOf[b] * hidden, hidden) = our_rows.middleRows(b * hidden, hidden);
+  return out;
+}
+
+using RowMajorXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+Eigen::MatrixXf matrix_from_file(const SafetensorsFile& file, const std::string& name, Eigen::Index rows,
+                                 Eigen::Index cols) {
+  const std::vector<double> v = file.real_tensor(name, {rows, cols}, "F32");
+  return Eigen::Map<const RowMajorXd>(v.data(), rows, cols).cast<float>();
+}
+
+Eigen::VectorXd vector_from_file(const SafetensorsFile& file, const std::string& name, Eigen::Index n,
+                                 const std::string& dtype) {
+  const std::vector<double> v = file.real_tensor(name, {n}, dtype);
+  return Eigen::Map<const Eigen::VectorXd>(v.data(), n);
+}
+
+SafetensorsTensor tensor_from_matrix(const Eigen::MatrixXf& m) {
+  const RowMajorXd rows = m.cast<double>();
+  return make_real_tensor({m.rows(), m.cols()}, std::vector<double>(rows.data(), rows.data() + rows.size()), "F32");
+}
+
+SafetensorsTensor tensor_from_vector(const Eigen::VectorXd& v, const std::string& dtype) {
+  return make_real_tensor({v.size()}, std::vector<double>(v.data(), v.data() + v.size()), dtype);
+}
+
+// A metadata value parsed completely by `parse` (std::stol / std::stod style), or FileFormatError naming it.
+template <typename Parse>
+auto parse_metadata(const SafetensorsFile& file, const std::string& key, Parse parse, const char* expected) {
+  const std::string& text = file.metadata_value(key);
+  std::size_t used = 0;
+  decltype(parse(text, &used)) value{};
+  try {
+    value = parse(text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != text.size() || !std::isfinite(static_cast<double>(value))) {
+    throw FileFormatError("invalid safetensors file '" + file.path() + "': metadata '" + key + "' is not " +
+                          expected + ": '" + text + "'");
+  }
+  return value;
+}
+
+int parse_int(const SafetensorsFile& file, const std::string& key) {
+  const long value = parse_metadata(
+      file, key, [](const std::string& t, std::size_t* used) { return std::stol(t, used); }, "an integer");
+  if (value < -1000000 || value > 1000000) {
+    throw FileFormatError("invalid safetensors file '" + file.path() + "': metadata '" + key + "' = " +
+                          std::to_string(value) + " is out of range");
+  }
+  return static_cast<int>(value);
+}
+
+double parse_double(const SafetensorsFile& file, const std::string& key) {
+  return parse_metadata(
+      file, key, [](const std::string& t, std::size_t* used) { return std::stod(t, used); }, "a finite number");
+}
+
+// proj(:, t) += sum_k w(:, k) x(k, t) for all t: every weight is read once, the output block stays in L1.
+void accumulate_projection(const Eigen::MatrixXf& w, const Eigen::MatrixXf& x, Eigen::MatrixXf& proj) {
+  const Eigen::Index rows = w.rows(), depth = w.cols(), steps = x.cols();
+  for (Eigen::Index r0 = 0; r0 < rows; r0 += kRowBlock) {
+    const Eigen::Index nr = std::min(kRowBlock, rows - r0);
+    Eigen::Index k = 0;
+    for (; k + 4 <= depth; k += 4) {
+      const auto w0 = w.col(k).segment(r0, nr), w1 = w.col(k + 1).segment(r0, nr);
+      const auto w2 = w.col(k + 2).segment(r0, nr), w3 = w.col(k + 3).segment(r0, nr);
+      for (Eigen::Index t = 0; t < steps; ++t) {
+        proj.col(t).segment(r0, nr) += w0 * x(k, t) + w1 * x(k + 1, t) + w2 * x(k + 2, t) + w3 * x(k + 3, t);
+      }
+    }
+    for (; k < depth; ++k) {
+      for (Eigen::Index t = 0; t < steps; ++t) proj.col(t).segment(r0, nr) += w.col(k).segment(r0, nr) * x(k, t);
+    }
+  }
+}
+
+}  // namespace
+
+int LstmMetadata::feature_width(const std::string& feature_set, int nx) {
+  if (feature_set == "paper") return nx + 2;
+  if (feature_set == "state") return 2 * nx + 2;
+  return 0;
+}
+
+void LstmMetadata::validate() const {
+  if (feature_width(feature_set, 1) == 0) {
+    throw std::invalid_argument("LstmMetadata.feature_set: expected 'paper' or 'state', got '" + feature_set + "'");
+  }
+  require_range("nx", nx, 1, 64);
+  require_range("window", window, kMinWindow, kMaxWindow);
+  require_range("hidden", hidden, kMinHidden, kMaxHidden);
+  require_range("layers", layers, kMinLayers, kMaxLayers);
+  const int width = feature_width(feature_set, nx);
+  if (n_in != width) {
+    throw std::invalid_argument("LstmMetadata.n_in: feature set '" + feature_set + "' with nx = " +
+                                std::to_string(nx) + " needs " + std::to_string(width) + ", got " +
+                                std::to_string(n_in));
+  }
+  if (n_out != nx) {
+    throw std::invalid_argument("LstmMetadata.n_out: must equal nx = " + std::to_string(nx) + ", got " +
+                                std::to_string(n_out));
+  }
+  if (!(std::isfinite(dt) && dt > 0.0 && dt <= 10.0)) {
+    std::ostringstream s;
+    s << "LstmMetadata.dt: expected a sampling time in (0, 10] s, got " << dt;
+    throw std::invalid_argument(s.str());
+  }
+}
+
+Lstm Lstm::load(const std::string& path) {
+  const SafetensorsFile file = SafetensorsFile::read(path);
+  const auto bad = [&](const std::string& problem) {
+    return FileFormatError("invalid LSTM file '" + path + "': " + problem);
+  };
+  if (!file.metadata().count("format") || file.metadata_value("format") != kLstmFormatName) {
+    throw bad(std::string("__metadata__ 'format' must be '") + kLstmFormatName + "' (written by lbmpc.learning.export)");
+  }
+  if (file.metadata_value("format_version") != kLstmFormatVersion) {
+    throw bad("unsupported format_version '" + file.metadata_value("format_version") + "', expected " +
+              kLstmFormatVersion);
+  }
+  Lstm model;
+  LstmMetadata& m = model.meta_;
+  m.feature_set = file.metadata_value("feature_set");
+  m.window = parse_int(file, "window");
+  m.n_in = parse_int(file, "n_in");
+  m.n_out = parse_int(file, "n_out");
+  m.hidden = parse_int(file, "hidden");
+  m.layers = parse_int(file, "layers");
+  m.nx = parse_int(file, "nx");
+  m.dt = parse_double(file, "dt");
+  m.nominal_fingerprint = file.metadata_value("nominal_fingerprint");
+  try {
+    m.validate();
+  } catch (const std::invalid_argument& e) {
+    throw bad(std::string("metadata: ") + e.what());
+  }
+
+  std::set<std::string> expected = {"head.weight", "head.bias", "norm.x_mean", "norm.x_std", "norm.y_mean",
+                                    "norm.y_std"};
+  for (int l = 0; l < m.layers; ++l) {
+    for (const char* kind : {"weight_ih", "weight_hh", "bias_ih", "bias_hh"}) expected.insert(layer_name(kind, l));
+  }
+  for (const std::string& name : expected) {
+    if (!file.has_tensor(name)) throw bad("missing tensor '" + name + "'");
+  }
+  for (const auto& entry : file.tensors()) {
+    if (!expected.count(entry.first)) {
+      throw bad("unexpected tensor '" + entry.first + "' (the metadata says " + std::to_string(m.layers) +
+                " layers)");
+    }
+  }
+
+  const int h4 = 4 * m.hidden;
+  for (int l = 0; l < m.layers; ++l) {
+    const int in = l == 0 ? m.n_in : m.hidden;
+    Layer layer;
+    layer.w_input = reorder_gates_from_torch(matrix_from_file(file, layer_name("weight_ih", l), h4, in), m.hidden);
+    layer.w_recurrent =
+        reorder_gates_from_torch(matrix_from_file(file, layer_name("weight_hh", l), h4, m.hidden), m.hidden);
+    const Eigen::VectorXf bias_ih = vector_from_file(file, layer_name("bias_ih", l), h4, "F32").cast<float>();
+    const Eigen::VectorXf bias_hh = vector_from_file(file, layer_name("bias_hh", l), h4, "F32").cast<float>();
+    layer.bias = reorder_gates_from_torch(bias_ih + bias_hh, m.hidden);
+    model.layers_.push_back(std::move(layer));
+  }
+  model.head_weight_ = matrix_from_file(file, "head.weight", m.n_out, m.hidden);
+  model.head_bias_ = vector_from_file(file, "head.bias", m.n_out, "F32").cast<float>();
+  model.x_mean_ = vector_from_file(file, "norm.x_mean", m.n_in, "F64");
+  model.x_std_ = vector_from_file(file, "norm.x_std", m.n_in, "F64");
+  model.y_mean_ = vector_from_file(file, "norm.y_mean", m.n_out, "F64");
+  model.y_std_ = vector_from_file(file, "norm.y_std", m.n_out, "F64");
+  for (const auto& [name, stds] : {std::pair<const char*, const Eigen::VectorXd*>{"norm.x_std", &model.x_std_},
+                                   std::pair<const char*, const Eigen::VectorXd*>{"norm.y_std", &model.y_std_}}) {
+    if (stds->minCoeff() <= 0.0) {
+      std::ostringstream s;
+      s << "tensor '" << name << "' must be > 0 everywhere, got minimum " << stds->minCoeff();
+      throw bad(s.str());
+    }
+  }
+  model.allocate_buffers();
+  return model;
+}
+
+Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed) {
+  Lstm model;
+  model.meta_ = meta;
+  const int width = LstmMetadata::feature_width(meta.feature_set, meta.nx);
+  if (model.meta_.n_in == 0) model.meta_.n_in = width;
+  if (model.meta_.n_out == 0) model.meta_.n_out = meta.nx;
+  model.meta_.validate();
+  const LstmMetadata& m = model.meta_;
+  std::mt19937_64 rng(seed);
+  const float bound = 1.0f / std::sqrt(static_cast<float>(m.hidden));
+  std::uniform_real_distribution<float> weight(-bound, bound);
+  const auto draw = [&](Eigen::Index rows, Eigen::Index cols) {
+    Eigen::MatrixXf w(rows, cols);
+    for (Eigen::Index k = 0; k < w.size(); ++k) w.data()[k] = weight(rng);
+    return w;
+  };
+  for (int l = 0; l < m.layers; ++l) {
+    Layer layer;
+    layer.w_input = draw(4 * m.hidden, l == 0 ? m.n_in : m.hidden);
+    layer.w_recurrent = draw(4 * m.hidden, m.hidden);
+    layer.bias = draw(4 * m.hidden, 1);
+    model.layers_.push_back(std::move(layer));
+  }
+  model.head_weight_ = draw(m.n_out, m.hidden);
+  model.head_bias_ = draw(m.n_out, 1);
+  std::normal_distribution<double> mean(0.0, 1.0);
+  std::uniform_real_distribution<double> scale(0.5, 2.0);
+  const auto stats = [&](int n, bool spread) {
+    Eigen::VectorXd v(n);
+    for (int k = 0; k < n; ++k) v(k) = spread ? scale(rng) : mean(rng);
+    return v;
+  };
+  model.x_mean_ = stats(m.n_in, false);
+  model.x_std_ = stats(m.n_in, true);
+  model.y_mean_ = stats(m.n_out, false);
+  model.y_std_ = stats(m.n_out, true);
+  model.allocate_buffers();
+  return model;
+}
+
+void Lstm::save(const std::string& path) const {
+  const LstmMetadata& m = meta_;
+  std::map<std::string, SafetensorsTensor> tensors;
+  for (int l = 0; l < m.layers; ++l) {
+    const Layer& layer = layers_[static_cast<std::size_t>(l)];
+    tensors[layer_name("weight_ih", l)] = tensor_from_matrix(reorder_gates_to_torch(layer.w_input, m.hidden));
+    tensors[layer_name("weight_hh", l)] = tensor_from_matrix(reorder_gates_to_torch(layer.w_recurrent, m.hidden));
+    const Eigen::VectorXf bias = reorder_gates_to_torch(layer.bias, m.hidden);
+    tensors[layer_name("bias_ih", l)] = tensor_from_vector(bias.cast<double>(), "F32");
+    tensors[layer_name("bias_hh", l)] = tensor_from_vector(Eigen::VectorXd::Zero(bias.size()), "F32");
+  }
+  tensors["head.weight"] = tensor_from_matrix(head_weight_);
+  tensors["head.bias"] = tensor_from_vector(head_bias_.cast<double>(), "F32");
+  tensors["norm.x_mean"] = tensor_from_vector(x_mean_, "F64");
+  tensors["norm.x_std"] = tensor_from_vector(x_std_, "F64");
+  tensors["norm.y_mean"] = tensor_from_vector(y_mean_, "F64");
+  tensors["norm.y_std"] = tensor_from_vector(y_std_, "F64");
+  std::ostringstream dt;
+  dt.precision(17);
+  dt << m.dt;
+  const std::map<std::string, std::string> metadata = {
+      {"format", kLstmFormatName},       {"format_version", kLstmFormatVersion},
+      {"feature_set", m.feature_set},    {"window", std::to_string(m.window)},
+      {"n_in", std::to_string(m.n_in)},  {"n_out", std::to_string(m.n_out)},
+      {"hidden", std::to_string(m.hidden)}, {"layers", std::to_string(m.layers)},
+      {"nx", std::to_string(m.nx)},      {"dt", dt.str()},
+      {"nominal_fingerprint", m.nominal_fingerprint}};
+  write_safetensors(path, tensors, metadata);
+}
+
+std::int64_t Lstm::weight_bytes() const {
+  std::int64_t floats = head_weight_.size() + head_bias_.size();
+  for (const Layer& layer : layers_) floats += layer.w_input.size() + layer.w_recurrent.size() + layer.bias.size();
+  return floats * static_cast<std::int64_t>(sizeof(float));
+}
+
+void Lstm::allocate_buffers() {
+  const int p = meta_.window, h = meta_.hidden;
+  input_.setZero(meta_.n_in, p);
+  projection_.setZero(4 * h, p);
+  sequence_.setZero(h, p);
+  gates_.setZero(4 * h);
+  cell_.setZero(h);
+  output_.setZero(meta_.n_out);
+}
+
+Eigen::VectorXd Lstm::predict(const Eigen::Ref<const Eigen::MatrixXd>& window) {
+  if (window.rows() != meta_.window || window.cols() != meta_.n_in) {
+    throw std::invalid_argument("Lstm.predict: window: expected shape (" + std::to_string(meta_.window) + ", " +
+                                std::to_string(meta_.n_in) + "), got (" + std::to_string(window.rows()) + ", " +
+                                std::to_string(window.cols()) + ")");
+  }
+  for (Eigen::Index c = 0; c < window.cols(); ++c) {
+    for (Eigen::Index r = 0; r < window.rows(); ++r) {
+      if (!std::isfinite(window(r, c))) {
+        std::ostringstream s;
+        s << "Lstm.predict: window: expected finite values, got " << window(r, c) << " at (" << r << ", " << c << ")";
+        throw std::invalid_argument(s.str());
+      }
+    }
+  }
+  Eigen::VectorXd out(meta_.n_out);
+  predict_into(window, out);
+  return out;
+}
+
+void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) {
+  const Eigen::Index p = meta_.window, h = meta_.hidden;
+  input_ = ((window.rowwise() - x_mean_.transpose()).array().rowwise() / x_std_.transpose().array())
+               .matrix()
+               .transpose()
+               .cast<float>();
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    const Layer& layer = layers_[l];
+    projection_.colwise() = layer.bias;
+    accumulate_projection(layer.w_input, l == 0 ? input_ : sequence_, projection_);
+    cell_.setZero();
+    for (Eigen::Index t = 0; t < p; ++t) {
+      if (t == 0) {
+        gates_ = projection_.col(0);
+      } else {
+        gates_.noalias() = layer.w_recurrent * sequence_.col(t - 1);
+        gates_ += projection_.col(t);
+      }
+      gates_.head(3 * h) = gates_.head(3 * h).array().logistic();
+      gates_.tail(h) = gates_.tail(h).array().tanh();
+      cell_.array() = gates_.segment(h, h).array() * cell_.array() + gates_.head(h).array() * gates_.tail(h).array();
+      sequence_.col(t).array() = gates_.segment(2 * h, h).array() * cell_.array().tanh();
+    }
+  }
+  output_.noalias() = head_weight_ * sequence_.col(p - 1);
+  output_ += head_bias_;
+  out = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
+}
+
+}  // namespace lbmpc

@@ -1,0 +1,82 @@
+#pragma once
+// Forward pass of the residual LSTM exported by lbmpc.learning.export (PyTorch nn.LSTM + Linear head), float32.
+#include <Eigen/Core>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace lbmpc {
+
+/// What a weight file says about the model (all checked at load).
+struct LstmMetadata {
+  std::string feature_set;          ///< "paper": row = [dx (nx), u (2)]; "state": row = [x (nx), dx (nx), u (2)]
+  int window = 5;                   ///< p, rows per window (oldest first), 1..64
+  int n_in = 0, n_out = 0, hidden = 0, layers = 0;  ///< n_in from feature_set and nx; hidden 8..1024; layers 1..3
+  int nx = 0;                       ///< state dimension of the arm the residual belongs to (n_out == nx)
+  double dt = 0.01;                 ///< sampling time the model was trained at [s]
+  std::string nominal_fingerprint;  ///< ArmParams::fingerprint() of the nominal model
+
+  /// Feature width of a feature set for state dimension nx: paper nx + 2, state 2 nx + 2; 0 if unknown.
+  static int feature_width(const std::string& feature_set, int nx);
+  /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
+  void validate() const;
+};
+
+/// File format identifiers written to and required in the safetensors __metadata__.
+constexpr const char* kLstmFormatName = "lbmpc.residual_lstm";
+constexpr const char* kLstmFormatVersion = "1";
+
+/// Residual LSTM: window (p x n_in raw features) -> z-score -> stacked LSTM -> last hidden state -> Linear ->
+/// inverse z-score -> raw residual dx (n_out). Weights are constant after load; the buffers are per instance, so
+/// predict is not thread-safe on one instance (copy it per thread). Copyable and movable.
+class Lstm {
+ public:
+  /// Reads and validates a file written by lbmpc.learning.export (or save()). Throws FileOpenError (unreadable)
+  /// or FileFormatError (any invalid content, naming the file and the problem).
+  static Lstm load(const std::string& path);
+  /// Random weights U(-1/sqrt(hidden), 1/sqrt(hidden)) and a random normalization (benchmarks, tests). n_in and
+  /// n_out may be 0 (derived from feature_set and nx) or must match them. std::invalid_argument if meta is bad.
+  static Lstm random(const LstmMetadata& meta, std::uint64_t seed);
+  /// Writes the model in the format load() reads (biases summed into bias_ih, bias_hh zero).
+  void save(const std::string& path) const;
+
+  const LstmMetadata& metadata() const { return meta_; }
+  int window() const { return meta_.window; }
+  int n_in() const { return meta_.n_in; }
+  int n_out() const { return meta_.n_out; }
+  int hidden() const { return meta_.hidden; }
+  int layers() const { return meta_.layers; }
+  /// Float32 values stored per window prediction (all weight matrices and biases) [bytes].
+  std::int64_t weight_bytes() const;
+
+  /// raw features (window x n_in, oldest row first) -> raw residual dx (n_out). Checks shape and finiteness
+  /// (std::invalid_argument).
+  Eigen::VectorXd predict(const Eigen::Ref<const Eigen::MatrixXd>& window);
+  /// Same without checks or allocation; `window` may be a row block of a larger column-major matrix.
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out);
+
+ private:
+  struct Layer {
+    Eigen::MatrixXf w_input;      ///< 4H x n_in(layer), gate rows reordered to [i, f, o, g]
+    Eigen::MatrixXf w_recurrent;  ///< 4H x H, same row order
+    Eigen::VectorXf bias;         ///< 4H, bias_ih + bias_hh, same row order
+  };
+  Lstm() = default;
+  void allocate_buffers();
+
+  LstmMetadata meta_;
+  std::vector<Layer> layers_;
+  Eigen::MatrixXf head_weight_;  ///< n_out x H
+  Eigen::VectorXf head_bias_;    ///< n_out
+  Eigen::VectorXd x_mean_, x_std_, y_mean_, y_std_;
+
+  // Workspace, sized at load.
+  Eigen::MatrixXf input_;        ///< n_in x p, normalized features, one column per time step
+  Eigen::MatrixXf projection_;   ///< 4H x p, input projection plus bias of the current layer
+  Eigen::MatrixXf sequence_;     ///< H x p, hidden states of the current layer
+  Eigen::VectorXf gates_;        ///< 4H
+  Eigen::VectorXf cell_;         ///< H
+  Eigen::VectorXf output_;       ///< n_out, normalized prediction
+};
+
+}  // namespace lbmpc

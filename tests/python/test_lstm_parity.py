@@ -1,0 +1,84 @@
+"""The C++ lbmpc.Lstm reproduces the PyTorch ResidualLSTM (eval mode, normalization applied) in float32."""
+
+import numpy as np
+import pytest
+import torch
+
+import lbmpc
+from lbmpc.learning import Normalization, ResidualLSTM, export
+
+# (hidden, layers, nx, window): n_in = nx + 2 ("paper") or 2 nx + 2 ("state") covers 6..14.
+CASES = [
+    (8, 1, 4, 5, "paper"),
+    (8, 3, 12, 1, "paper"),
+    (64, 1, 6, 5, "paper"),
+    (64, 2, 8, 5, "paper"),
+    (64, 3, 4, 7, "state"),
+    (512, 2, 8, 5, "paper"),
+    (512, 3, 6, 3, "state"),
+    (512, 1, 10, 5, "paper"),
+]
+
+
+def torch_reference(model, norm, window):
+    z = torch.from_numpy(norm.normalize_features(window)[None].astype(np.float32))
+    with torch.inference_mode():
+        y = model(z)[0].double().numpy()
+    return norm.denormalize_targets(y)
+
+
+@pytest.mark.parametrize(("hidden", "layers", "nx", "window", "feature_set"), CASES)
+def test_cpp_forward_pass_matches_pytorch(tmp_path, hidden, layers, nx, window, feature_set):
+    n_in = nx + 2 if feature_set == "paper" else 2 * nx + 2
+    torch.manual_seed(hidden * 100 + layers * 10 + nx)
+    model = ResidualLSTM(n_in, nx, hidden=hidden, layers=layers, dropout=0.3)
+    # Non-zero biases everywhere (PyTorch's default init already draws them uniformly).
+    rng = np.random.default_rng(hidden + layers + nx)
+    norm = Normalization(
+        rng.normal(size=n_in), rng.uniform(0.5, 2.0, n_in), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
+    )
+    path = export(model, tmp_path / "model.safetensors", norm,
+                  {"feature_set": feature_set, "nx": nx, "window": window, "dt": 0.01})  # fmt: skip
+    model.eval()  # dropout off, as the exported model is used
+    lstm = lbmpc.Lstm.load(path)
+    assert (lstm.window, lstm.n_in, lstm.n_out, lstm.hidden, lstm.layers) == (
+        window,
+        n_in,
+        nx,
+        hidden,
+        layers,
+    )
+    assert lstm.feature_set == feature_set and lstm.nx == nx and lstm.dt == 0.01
+    for _ in range(10):
+        w = norm.x_mean + norm.x_std * rng.normal(scale=2.0, size=(window, n_in))
+        expected = torch_reference(model, norm, w)
+        got = lstm.predict(w)
+        assert got.shape == (nx,)
+        # 1e-5 relative to the size of the output (single elements may sit near zero after denormalization).
+        np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5 * np.max(np.abs(expected)))
+
+
+def test_parity_detects_a_wrong_gate_order(tmp_path):
+    # The comparison above can fail: swapping the g and o gate rows moves the prediction far beyond 1e-5.
+    torch.manual_seed(0)
+    model = ResidualLSTM(10, 8, hidden=16, layers=1).eval()
+    rng = np.random.default_rng(0)
+    norm = Normalization(np.zeros(10), np.ones(10), np.zeros(8), np.ones(8))
+    w = rng.normal(size=(5, 10))
+    expected = torch_reference(model, norm, w)
+    with torch.no_grad():
+        for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
+            p = getattr(model.lstm, name)
+            p.copy_(torch.cat([p[:32], p[48:64], p[32:48]]))
+    export(model, tmp_path / "swapped.safetensors", norm, {"nx": 8})
+    got = lbmpc.Lstm.load(tmp_path / "swapped.safetensors").predict(w)
+    assert np.max(np.abs(got - expected)) > 1e-3 * np.max(np.abs(expected))
+
+
+def test_random_model_round_trips_through_save(tmp_path):
+    lstm = lbmpc.Lstm.random(feature_set="state", nx=6, window=4, hidden=32, layers=2, seed=3)
+    lstm.save(tmp_path / "r.safetensors")
+    again = lbmpc.Lstm.load(tmp_path / "r.safetensors")
+    w = np.random.default_rng(1).normal(size=(4, 14))
+    np.testing.assert_array_equal(lstm.predict(w), again.predict(w))
+    assert again.n_in == 14 and again.nx == 6
