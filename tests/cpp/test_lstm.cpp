@@ -1,0 +1,324 @@
+// lbmpc::Lstm: the forward pass against an independent double-precision reference written from the PyTorch
+// equations, save/load round trips, and one test per invalid model file.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "lbmpc/lstm.hpp"
+#include "lbmpc/safetensors.hpp"
+#include "temp_files.hpp"
+
+namespace {
+
+using lbmpc::FileFormatError;
+using lbmpc::Lstm;
+using lbmpc::LstmMetadata;
+using lbmpc::SafetensorsFile;
+using lbmpc::SafetensorsTensor;
+using lbmpc::testing::TempDir;
+
+LstmMetadata metadata(const std::string& feature_set, int nx, int window, int hidden, int layers) {
+  LstmMetadata m;
+  m.feature_set = feature_set;
+  m.nx = nx;
+  m.window = window;
+  m.hidden = hidden;
+  m.layers = layers;
+  m.dt = 0.01;
+  m.nominal_fingerprint = "0123456789abcdef";
+  return m;
+}
+
+Eigen::MatrixXd random_window(int rows, int cols, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n(0.0, 2.0);
+  Eigen::MatrixXd w(rows, cols);
+  for (Eigen::Index k = 0; k < w.size(); ++k) w.data()[k] = n(rng);
+  return w;
+}
+
+// The PyTorch LSTM equations in double precision, reading the tensors as stored (gate rows i, f, g, o).
+Eigen::VectorXd reference_forward(const std::string& path, const Eigen::MatrixXd& window) {
+  const SafetensorsFile file = SafetensorsFile::read(path);
+  const auto& meta = file.metadata();
+  const int hidden = std::stoi(meta.at("hidden")), layers = std::stoi(meta.at("layers"));
+  const int n_in = std::stoi(meta.at("n_in")), n_out = std::stoi(meta.at("n_out"));
+  const auto tensor = [&](const std::string& name, Eigen::Index rows, Eigen::Index cols, const char* dtype) {
+    const std::vector<double> v = file.real_tensor(name, cols == 0 ? std::vector<std::int64_t>{rows}
+                                                                   : std::vector<std::int64_t>{rows, cols},
+                                                   dtype);
+    const Eigen::Index c = cols == 0 ? 1 : cols;
+    Eigen::MatrixXd m(rows, c);
+    for (Eigen::Index r = 0; r < rows; ++r)
+      for (Eigen::Index j = 0; j < c; ++j) m(r, j) = v[static_cast<std::size_t>(r * c + j)];
+    return m;
+  };
+  const auto sigmoid = [](double z) { return 1.0 / (1.0 + std::exp(-z)); };
+  const Eigen::MatrixXd x_mean = tensor("norm.x_mean", n_in, 0, "F64"), x_std = tensor("norm.x_std", n_in, 0, "F64");
+  std::vector<Eigen::VectorXd> inputs;
+  for (Eigen::Index t = 0; t < window.rows(); ++t) {
+    inputs.push_back(((window.row(t).transpose() - x_mean).array() / x_std.array()).matrix());
+  }
+  for (int l = 0; l < layers; ++l) {
+    const std::string s = std::to_string(l);
+    const Eigen::MatrixXd w_ih = tensor("lstm.weight_ih_l" + s, 4 * hidden, l == 0 ? n_in : hidden, "F32");
+    const Eigen::MatrixXd w_hh = tensor("lstm.weight_hh_l" + s, 4 * hidden, hidden, "F32");
+    const Eigen::VectorXd b = tensor("lstm.bias_ih_l" + s, 4 * hidden, 0, "F32") +
+                              tensor("lstm.bias_hh_l" + s, 4 * hidden, 0, "F32");
+    Eigen::VectorXd h = Eigen::VectorXd::Zero(hidden), c = Eigen::VectorXd::Zero(hidden);
+    for (auto& x : inputs) {
+      const Eigen::VectorXd z = w_ih * x + w_hh * h + b;
+      for (int k = 0; k < hidden; ++k) {
+        const double i = sigmoid(z(k)), f = sigmoid(z(hidden + k)), g = std::tanh(z(2 * hidden + k)),
+                     o = sigmoid(z(3 * hidden + k));
+        c(k) = f * c(k) + i * g;
+        h(k) = o * std::tanh(c(k));
+      }
+      x = h;
+    }
+  }
+  const Eigen::VectorXd y = tensor("head.weight", n_out, hidden, "F32") * inputs.back() +
+                            tensor("head.bias", n_out, 0, "F32");
+  return (y.array() * tensor("norm.y_std", n_out, 0, "F64").array() + tensor("norm.y_mean", n_out, 0, "F64").array())
+      .matrix();
+}
+
+struct Size {
+  const char* feature_set;
+  int nx, window, hidden, layers;
+};
+
+class LstmSizes : public ::testing::TestWithParam<Size> {};
+
+TEST_P(LstmSizes, MatchesTheDoublePrecisionReference) {
+  const Size s = GetParam();
+  TempDir dir;
+  Lstm lstm = Lstm::random(metadata(s.feature_set, s.nx, s.window, s.hidden, s.layers), 7);
+  lstm.save(dir.file("m.safetensors"));
+  for (unsigned k = 0; k < 5; ++k) {
+    const Eigen::MatrixXd w = random_window(s.window, lstm.n_in(), k);
+    const Eigen::VectorXd expected = reference_forward(dir.file("m.safetensors"), w);
+    const Eigen::VectorXd got = lstm.predict(w);
+    ASSERT_EQ(got.size(), s.nx);
+    EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), 1e-5 * expected.cwiseAbs().maxCoeff());
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Sizes, LstmSizes,
+                         ::testing::Values(Size{"paper", 8, 5, 8, 1}, Size{"paper", 8, 5, 64, 2},
+                                           Size{"state", 4, 3, 37, 3}, Size{"paper", 12, 1, 16, 2},
+                                           Size{"paper", 6, 64, 8, 1}, Size{"paper", 8, 5, 512, 2}),
+                         [](const ::testing::TestParamInfo<Size>& info) {
+                           const Size& s = info.param;
+                           return std::string(s.feature_set) + "_nx" + std::to_string(s.nx) + "_p" +
+                                  std::to_string(s.window) + "_h" + std::to_string(s.hidden) + "_l" +
+                                  std::to_string(s.layers);
+                         });
+
+TEST(Lstm, LoadReproducesTheSavedModel) {
+  TempDir dir;
+  Lstm lstm = Lstm::random(metadata("state", 6, 4, 24, 2), 1);
+  lstm.save(dir.file("m.safetensors"));
+  Lstm loaded = Lstm::load(dir.file("m.safetensors"));
+  EXPECT_EQ(loaded.metadata().feature_set, "state");
+  EXPECT_EQ(loaded.n_in(), 14);
+  EXPECT_EQ(loaded.n_out(), 6);
+  EXPECT_EQ(loaded.metadata().nominal_fingerprint, "0123456789abcdef");
+  EXPECT_DOUBLE_EQ(loaded.metadata().dt, 0.01);
+  const Eigen::MatrixXd w = random_window(4, 14, 3);
+  EXPECT_EQ(lstm.predict(w), loaded.predict(w));
+}
+
+TEST(Lstm, PredictIntoReadsARowBlockOfALargerMatrix) {
+  Lstm lstm = Lstm::random(metadata("paper", 8, 5, 32, 2), 2);
+  const Eigen::MatrixXd history = random_window(12, 10, 4);
+  Eigen::VectorXd out(8);
+  lstm.predict_into(history.middleRows(3, 5), out);
+  const Eigen::MatrixXd copy = history.middleRows(3, 5);
+  EXPECT_EQ(out, lstm.predict(copy));
+}
+
+TEST(Lstm, CopiesPredictIndependently) {
+  Lstm a = Lstm::random(metadata("paper", 8, 5, 32, 2), 5);
+  Lstm b = a;
+  const Eigen::MatrixXd w1 = random_window(5, 10, 1), w2 = random_window(5, 10, 2);
+  const Eigen::VectorXd first = a.predict(w1);
+  b.predict(w2);
+  EXPECT_EQ(a.predict(w1), first);
+  EXPECT_EQ(b.predict(w1), first);
+}
+
+TEST(Lstm, PredictRejectsBadWindows) {
+  Lstm lstm = Lstm::random(metadata("paper", 8, 5, 8, 1), 0);
+  EXPECT_THROW(lstm.predict(Eigen::MatrixXd::Zero(4, 10)), std::invalid_argument);
+  EXPECT_THROW(lstm.predict(Eigen::MatrixXd::Zero(5, 9)), std::invalid_argument);
+  Eigen::MatrixXd w = Eigen::MatrixXd::Zero(5, 10);
+  w(2, 3) = std::nan("");
+  try {
+    lstm.predict(w);
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("(2, 3)"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Lstm, RandomRejectsBadMetadata) {
+  EXPECT_THROW(Lstm::random(metadata("paper", 8, 5, 4, 1), 0), std::invalid_argument);     // hidden < 8
+  EXPECT_THROW(Lstm::random(metadata("paper", 8, 5, 2048, 1), 0), std::invalid_argument);  // hidden > 1024
+  EXPECT_THROW(Lstm::random(metadata("paper", 8, 5, 8, 4), 0), std::invalid_argument);     // layers > 3
+  EXPECT_THROW(Lstm::random(metadata("paper", 8, 65, 8, 1), 0), std::invalid_argument);    // window > 64
+  EXPECT_THROW(Lstm::random(metadata("delta", 8, 5, 8, 1), 0), std::invalid_argument);
+  LstmMetadata m = metadata("paper", 8, 5, 8, 1);
+  m.n_in = 11;
+  EXPECT_THROW(Lstm::random(m, 0), std::invalid_argument);
+}
+
+// ---- invalid model files: start from a good file, change one thing, expect an error naming file and problem ----
+
+struct ModelFile {
+  std::map<std::string, SafetensorsTensor> tensors;
+  std::map<std::string, std::string> metadata;
+};
+
+ModelFile good_model_file(const TempDir& dir) {
+  Lstm::random(metadata("paper", 8, 5, 16, 2), 3).save(dir.file("good.safetensors"));
+  const SafetensorsFile file = SafetensorsFile::read(dir.file("good.safetensors"));
+  return {file.tensors(), file.metadata()};
+}
+
+void expect_load_error(const TempDir& dir, const ModelFile& model, const std::string& problem) {
+  const std::string path = dir.file("bad.safetensors");
+  lbmpc::write_safetensors(path, model.tensors, model.metadata);
+  try {
+    Lstm::load(path);
+    FAIL() << "no error, expected: " << problem;
+  } catch (const FileFormatError& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find(path), std::string::npos) << message;
+    EXPECT_NE(message.find(problem), std::string::npos) << message;
+  }
+}
+
+TEST(LstmFile, GoodFileLoads) {
+  TempDir dir;
+  const ModelFile model = good_model_file(dir);
+  lbmpc::write_safetensors(dir.file("copy.safetensors"), model.tensors, model.metadata);
+  EXPECT_EQ(Lstm::load(dir.file("copy.safetensors")).hidden(), 16);
+}
+
+TEST(LstmFile, MissingTensor) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.tensors.erase("lstm.weight_hh_l1");
+  expect_load_error(dir, model, "missing tensor 'lstm.weight_hh_l1'");
+}
+
+TEST(LstmFile, ExtraTensor) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.tensors["lstm.weight_ih_l2"] = model.tensors["lstm.weight_ih_l1"];
+  expect_load_error(dir, model, "unexpected tensor 'lstm.weight_ih_l2'");
+}
+
+TEST(LstmFile, TensorShapeDoesNotFitTheMetadata) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["hidden"] = "17";
+  expect_load_error(dir, model, "expected [68, 10] from the metadata");
+}
+
+TEST(LstmFile, WeightOfWrongDtype) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.tensors["head.bias"] = lbmpc::make_real_tensor({8}, std::vector<double>(8, 0.5), "F64");
+  expect_load_error(dir, model, "tensor 'head.bias' has dtype F64, expected F32");
+}
+
+TEST(LstmFile, NanWeight) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  std::vector<double> values(16 * 4 * 16, 0.1);
+  values[5] = std::nan("");
+  model.tensors["lstm.weight_hh_l0"] = lbmpc::make_real_tensor({64, 16}, values, "F32");
+  expect_load_error(dir, model, "tensor 'lstm.weight_hh_l0' holds a non-finite value (nan) at flat index 5");
+}
+
+TEST(LstmFile, ZeroStandardDeviation) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.tensors["norm.x_std"] = lbmpc::make_real_tensor({10}, std::vector<double>(10, 0.0), "F64");
+  expect_load_error(dir, model, "'norm.x_std' must be > 0");
+}
+
+TEST(LstmFile, WrongFormatName) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["format"] = "something else";
+  expect_load_error(dir, model, "'format' must be 'lbmpc.residual_lstm'");
+}
+
+TEST(LstmFile, NoMetadataAtAll) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata.clear();
+  expect_load_error(dir, model, "'format' must be");
+}
+
+TEST(LstmFile, UnsupportedFormatVersion) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["format_version"] = "2";
+  expect_load_error(dir, model, "unsupported format_version '2'");
+}
+
+TEST(LstmFile, MissingMetadataKey) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata.erase("nominal_fingerprint");
+  expect_load_error(dir, model, "lacks the key 'nominal_fingerprint'");
+}
+
+TEST(LstmFile, NonIntegerWindow) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["window"] = "5.5";
+  expect_load_error(dir, model, "'window' is not an integer: '5.5'");
+}
+
+TEST(LstmFile, NonFiniteDt) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["dt"] = "nan";
+  expect_load_error(dir, model, "'dt' is not a finite number");
+}
+
+TEST(LstmFile, HiddenOutOfRange) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["hidden"] = "4096";
+  expect_load_error(dir, model, "LstmMetadata.hidden: expected 8..1024, got 4096");
+}
+
+TEST(LstmFile, InputWidthInconsistentWithTheFeatureSet) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["feature_set"] = "state";
+  expect_load_error(dir, model, "feature set 'state' with nx = 8 needs 18, got 10");
+}
+
+TEST(LstmFile, UnknownFeatureSet) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["feature_set"] = "everything";
+  expect_load_error(dir, model, "expected 'paper' or 'state', got 'everything'");
+}
+
+TEST(LstmFile, OutputWidthDifferentFromNx) {
+  TempDir dir;
+  ModelFile model = good_model_file(dir);
+  model.metadata["n_out"] = "7";
+  expect_load_error(dir, model, "n_out: must equal nx = 8, got 7");
+}
+
+}  // namespace

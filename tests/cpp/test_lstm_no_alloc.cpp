@@ -1,0 +1,73 @@
+// Lstm::predict_into allocates nothing. This file is built in its own executable with EIGEN_RUNTIME_NO_MALLOC and
+// assertions on (see tests/cpp/CMakeLists.txt): an Eigen heap allocation while forbidden aborts the test, and a
+// counting global operator new catches every other C++ allocation.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+#include "lbmpc/lstm.hpp"
+
+namespace {
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+void* operator new(std::size_t size) {
+  g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+#ifndef EIGEN_RUNTIME_NO_MALLOC
+#error "this test must be compiled with EIGEN_RUNTIME_NO_MALLOC"
+#endif
+#ifdef NDEBUG
+#error "this test must be compiled with assertions on"
+#endif
+
+lbmpc::LstmMetadata metadata(int nx, int window, int hidden, int layers) {
+  lbmpc::LstmMetadata m;
+  m.feature_set = "paper";
+  m.nx = nx;
+  m.window = window;
+  m.hidden = hidden;
+  m.layers = layers;
+  return m;
+}
+
+TEST(LstmNoAlloc, GuardsCatchAllocations) {
+  // Controls: the operator-new counter counts, and a forbidden Eigen allocation aborts.
+  const long before = g_allocations.load();
+  int* volatile p = new int(3);  // volatile: the pair must not be elided
+  delete p;
+  EXPECT_EQ(g_allocations.load() - before, 1);
+  EXPECT_DEATH(
+      {
+        Eigen::internal::set_is_malloc_allowed(false);
+        Eigen::VectorXf v(1000);
+        v.setZero();
+      },
+      "heap allocation is forbidden");
+}
+
+TEST(LstmNoAlloc, PredictIntoDoesNotAllocate) {
+  for (const auto& m : {metadata(8, 5, 64, 2), metadata(8, 5, 512, 2), metadata(12, 64, 16, 3),
+                        metadata(4, 1, 8, 1)}) {
+    lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1);
+    const Eigen::MatrixXd history = Eigen::MatrixXd::Random(m.window + 3, lstm.n_in());
+    Eigen::VectorXd out(lstm.n_out());
+    const long before = g_allocations.load();
+    Eigen::internal::set_is_malloc_allowed(false);
+    for (int k = 0; k < 3; ++k) lstm.predict_into(history.middleRows(k, m.window), out);
+    Eigen::internal::set_is_malloc_allowed(true);
+    EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden;
+    EXPECT_TRUE(out.allFinite());
+  }
+}
+
+}  // namespace
