@@ -1,3 +1,8 @@
+// GCC 12 reports a false -Wmaybe-uninitialized inside its own AVX-512 min/max intrinsics when Eigen's vectorized
+// tanh/logistic/minCoeff are inlined (GCC bug 105593, fixed in GCC 13).
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include "lbmpc/lstm.hpp"
 
 #include <cmath>
@@ -22,7 +27,9 @@ void require_range(const char* name, int value, int lo, int hi) {
   }
 }
 
-std::string layer_name(const char* kind, int layer) { return std::string("lstm.") + kind + "_l" + std::to_string(layer); }
+std::string layer_name(const char* kind, int layer) {
+  return std::string("lstm.") + kind + "_l" + std::to_string(layer);
+}
 
 // PyTorch stores the gate rows as [i, f, g, o]; we keep [i, f, o, g] so the three sigmoids are one contiguous block.
 // `source_block` of destination block b.
@@ -30,13 +37,17 @@ constexpr int kTorchBlockOf[4] = {0, 1, 3, 2};
 
 Eigen::MatrixXf reorder_gates_from_torch(const Eigen::MatrixXf& torch_rows, int hidden) {
   Eigen::MatrixXf out(torch_rows.rows(), torch_rows.cols());
-  for (int b = 0; b < 4; ++b) out.middleRows(b * hidden, hidden) = torch_rows.middleRows(kTorchBlockOf[b] * hidden, hidden);
+  for (int b = 0; b < 4; ++b) {
+    out.middleRows(b * hidden, hidden) = torch_rows.middleRows(kTorchBlockOf[b] * hidden, hidden);
+  }
   return out;
 }
 
 Eigen::MatrixXf reorder_gates_to_torch(const Eigen::MatrixXf& our_rows, int hidden) {
   Eigen::MatrixXf out(our_rows.rows(), our_rows.cols());
-  for (int b = 0; b < 4; ++b) out.middleRows(kTorchBlockOf[b] * hidden, hidden) = our_rows.middleRows(b * hidden, hidden);
+  for (int b = 0; b < 4; ++b) {
+    out.middleRows(kTorchBlockOf[b] * hidden, hidden) = our_rows.middleRows(b * hidden, hidden);
+  }
   return out;
 }
 
@@ -154,7 +165,8 @@ Lstm Lstm::load(const std::string& path) {
     return FileFormatError("invalid LSTM file '" + path + "': " + problem);
   };
   if (!file.metadata().count("format") || file.metadata_value("format") != kLstmFormatName) {
-    throw bad(std::string("__metadata__ 'format' must be '") + kLstmFormatName + "' (written by lbmpc.learning.export)");
+    throw bad(std::string("__metadata__ 'format' must be '") + kLstmFormatName +
+              "' (written by lbmpc.learning.export)");
   }
   if (file.metadata_value("format_version") != kLstmFormatVersion) {
     throw bad("unsupported format_version '" + file.metadata_value("format_version") + "', expected " +

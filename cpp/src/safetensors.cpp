@@ -196,7 +196,8 @@ SafetensorsFile SafetensorsFile::read(const std::string& path) {
     covered = ranges[k].end;
   }
   if (covered != data_size) {
-    fail(path, "the data section has " + std::to_string(data_size - covered) + " trailing bytes after the last tensor");
+    fail(path, "the data section has " + std::to_string(data_size - covered) +
+                   " trailing bytes after the last tensor");
   }
 
   const unsigned char* data = bytes.data() + 8 + header_size;

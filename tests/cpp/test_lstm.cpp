@@ -207,118 +207,106 @@ TEST(LstmFile, GoodFileLoads) {
   EXPECT_EQ(Lstm::load(dir.file("copy.safetensors")).hidden(), 16);
 }
 
-TEST(LstmFile, MissingTensor) {
+struct BadModelFile {
+  const char* name;
+  void (*change)(ModelFile&);  ///< applied to a good file
+  const char* problem;         ///< expected in the error message
+};
+
+class LstmBadFile : public ::testing::TestWithParam<BadModelFile> {};
+
+TEST_P(LstmBadFile, LoadFailsNamingTheFileAndTheProblem) {
   TempDir dir;
   ModelFile model = good_model_file(dir);
-  model.tensors.erase("lstm.weight_hh_l1");
-  expect_load_error(dir, model, "missing tensor 'lstm.weight_hh_l1'");
+  GetParam().change(model);
+  expect_load_error(dir, model, GetParam().problem);
 }
 
-TEST(LstmFile, ExtraTensor) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.tensors["lstm.weight_ih_l2"] = model.tensors["lstm.weight_ih_l1"];
-  expect_load_error(dir, model, "unexpected tensor 'lstm.weight_ih_l2'");
-}
-
-TEST(LstmFile, TensorShapeDoesNotFitTheMetadata) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["hidden"] = "17";
-  expect_load_error(dir, model, "expected [68, 10] from the metadata");
-}
-
-TEST(LstmFile, WeightOfWrongDtype) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.tensors["head.bias"] = lbmpc::make_real_tensor({8}, std::vector<double>(8, 0.5), "F64");
-  expect_load_error(dir, model, "tensor 'head.bias' has dtype F64, expected F32");
-}
-
-TEST(LstmFile, NanWeight) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  std::vector<double> values(16 * 4 * 16, 0.1);
-  values[5] = std::nan("");
-  model.tensors["lstm.weight_hh_l0"] = lbmpc::make_real_tensor({64, 16}, values, "F32");
-  expect_load_error(dir, model, "tensor 'lstm.weight_hh_l0' holds a non-finite value (nan) at flat index 5");
-}
-
-TEST(LstmFile, ZeroStandardDeviation) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.tensors["norm.x_std"] = lbmpc::make_real_tensor({10}, std::vector<double>(10, 0.0), "F64");
-  expect_load_error(dir, model, "'norm.x_std' must be > 0");
-}
-
-TEST(LstmFile, WrongFormatName) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["format"] = "something else";
-  expect_load_error(dir, model, "'format' must be 'lbmpc.residual_lstm'");
-}
-
-TEST(LstmFile, NoMetadataAtAll) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata.clear();
-  expect_load_error(dir, model, "'format' must be");
-}
-
-TEST(LstmFile, UnsupportedFormatVersion) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["format_version"] = "2";
-  expect_load_error(dir, model, "unsupported format_version '2'");
-}
-
-TEST(LstmFile, MissingMetadataKey) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata.erase("nominal_fingerprint");
-  expect_load_error(dir, model, "lacks the key 'nominal_fingerprint'");
-}
-
-TEST(LstmFile, NonIntegerWindow) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["window"] = "5.5";
-  expect_load_error(dir, model, "'window' is not an integer: '5.5'");
-}
-
-TEST(LstmFile, NonFiniteDt) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["dt"] = "nan";
-  expect_load_error(dir, model, "'dt' is not a finite number");
-}
-
-TEST(LstmFile, HiddenOutOfRange) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["hidden"] = "4096";
-  expect_load_error(dir, model, "LstmMetadata.hidden: expected 8..1024, got 4096");
-}
-
-TEST(LstmFile, InputWidthInconsistentWithTheFeatureSet) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["feature_set"] = "state";
-  expect_load_error(dir, model, "feature set 'state' with nx = 8 needs 18, got 10");
-}
-
-TEST(LstmFile, UnknownFeatureSet) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["feature_set"] = "everything";
-  expect_load_error(dir, model, "expected 'paper' or 'state', got 'everything'");
-}
-
-TEST(LstmFile, OutputWidthDifferentFromNx) {
-  TempDir dir;
-  ModelFile model = good_model_file(dir);
-  model.metadata["n_out"] = "7";
-  expect_load_error(dir, model, "n_out: must equal nx = 8, got 7");
-}
+INSTANTIATE_TEST_SUITE_P(
+    Cases, LstmBadFile,
+    ::testing::Values(
+        BadModelFile{"MissingTensor",
+                     [](ModelFile& m) {
+                       m.tensors.erase("lstm.weight_hh_l1");
+                     },
+                     "missing tensor 'lstm.weight_hh_l1'"},
+        BadModelFile{"ExtraTensor",
+                     [](ModelFile& m) {
+                       m.tensors["lstm.weight_ih_l2"] = m.tensors["lstm.weight_ih_l1"];
+                     },
+                     "unexpected tensor 'lstm.weight_ih_l2'"},
+        BadModelFile{"TensorShapeDoesNotFitTheMetadata",
+                     [](ModelFile& m) {
+                       m.metadata["hidden"] = "17";
+                     },
+                     "expected [68, 10] from the metadata"},
+        BadModelFile{"WeightOfWrongDtype",
+                     [](ModelFile& m) {
+                       m.tensors["head.bias"] = lbmpc::make_real_tensor({8}, std::vector<double>(8, 0.5), "F64");
+                     },
+                     "tensor 'head.bias' has dtype F64, expected F32"},
+        BadModelFile{"NanWeight",
+                     [](ModelFile& m) {
+                       std::vector<double> values(16 * 4 * 16, 0.1);
+                       values[5] = std::nan("");
+                       m.tensors["lstm.weight_hh_l0"] = lbmpc::make_real_tensor({64, 16}, values, "F32");
+                     },
+                     "tensor 'lstm.weight_hh_l0' holds a non-finite value (nan) at flat index 5"},
+        BadModelFile{"ZeroStandardDeviation",
+                     [](ModelFile& m) {
+                       m.tensors["norm.x_std"] = lbmpc::make_real_tensor({10}, std::vector<double>(10, 0.0), "F64");
+                     },
+                     "'norm.x_std' must be > 0"},
+        BadModelFile{"WrongFormatName",
+                     [](ModelFile& m) {
+                       m.metadata["format"] = "something else";
+                     },
+                     "'format' must be 'lbmpc.residual_lstm'"},
+        BadModelFile{"NoMetadataAtAll",
+                     [](ModelFile& m) {
+                       m.metadata.clear();
+                     },
+                     "'format' must be"},
+        BadModelFile{"UnsupportedFormatVersion",
+                     [](ModelFile& m) {
+                       m.metadata["format_version"] = "2";
+                     },
+                     "unsupported format_version '2'"},
+        BadModelFile{"MissingMetadataKey",
+                     [](ModelFile& m) {
+                       m.metadata.erase("nominal_fingerprint");
+                     },
+                     "lacks the key 'nominal_fingerprint'"},
+        BadModelFile{"NonIntegerWindow",
+                     [](ModelFile& m) {
+                       m.metadata["window"] = "5.5";
+                     },
+                     "'window' is not an integer: '5.5'"},
+        BadModelFile{"NonFiniteDt",
+                     [](ModelFile& m) {
+                       m.metadata["dt"] = "nan";
+                     },
+                     "'dt' is not a finite number"},
+        BadModelFile{"HiddenOutOfRange",
+                     [](ModelFile& m) {
+                       m.metadata["hidden"] = "4096";
+                     },
+                     "LstmMetadata.hidden: expected 8..1024, got 4096"},
+        BadModelFile{"InputWidthInconsistentWithTheFeatureSet",
+                     [](ModelFile& m) {
+                       m.metadata["feature_set"] = "state";
+                     },
+                     "feature set 'state' with nx = 8 needs 18, got 10"},
+        BadModelFile{"UnknownFeatureSet",
+                     [](ModelFile& m) {
+                       m.metadata["feature_set"] = "everything";
+                     },
+                     "expected 'paper' or 'state', got 'everything'"},
+        BadModelFile{"OutputWidthDifferentFromNx",
+                     [](ModelFile& m) {
+                       m.metadata["n_out"] = "7";
+                     },
+                     "n_out: must equal nx = 8, got 7"}),
+    [](const ::testing::TestParamInfo<BadModelFile>& info) { return std::string(info.param.name); });
 
 }  // namespace

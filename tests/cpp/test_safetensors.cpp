@@ -43,7 +43,8 @@ void expect_format_error(const std::string& path, const std::string& problem) {
 }
 
 const std::string kTwoTensors =
-    R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"b":{"dtype":"F32","shape":[1,1],"data_offsets":[8,12]},)"
+    R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
+    R"("b":{"dtype":"F32","shape":[1,1],"data_offsets":[8,12]},)"
     R"("__metadata__":{"k":"v"}})";
 
 TEST(Safetensors, ReadsAHandWrittenFile) {
@@ -66,7 +67,9 @@ TEST(Safetensors, WriterOutputReadsBack) {
   lbmpc::write_safetensors(path, tensors, {{"a", "1"}, {"b", "text"}});
   const std::string bytes = lbmpc::testing::read_bytes(path);
   std::uint64_t header = 0;
-  for (int k = 7; k >= 0; --k) header = (header << 8) | static_cast<unsigned char>(bytes[static_cast<std::size_t>(k)]);
+  for (int k = 7; k >= 0; --k) {
+    header = (header << 8) | static_cast<unsigned char>(bytes[static_cast<std::size_t>(k)]);
+  }
   EXPECT_EQ(header % 8, 0u);                      // padded header
   EXPECT_EQ(bytes.size(), 8 + header + 24 + 16);  // no gap, no trailing bytes
   const SafetensorsFile file = SafetensorsFile::read(path);
@@ -93,137 +96,136 @@ TEST(Safetensors, DirectoryIsAnOpenError) {
   EXPECT_THROW(SafetensorsFile::read(dir.file("folder")), FileOpenError);
 }
 
-TEST(Safetensors, EmptyFileIsTruncated) {
+struct BadFile {
+  const char* name;
+  std::string (*bytes)();  ///< the whole file
+  const char* problem;     ///< expected in the error message
+};
+
+class SafetensorsBadFile : public ::testing::TestWithParam<BadFile> {};
+
+TEST_P(SafetensorsBadFile, ReadFailsNamingTheFileAndTheProblem) {
   TempDir dir;
-  write_bytes(dir.file("empty"), "");
-  expect_format_error(dir.file("empty"), "truncated");
+  write_bytes(dir.file("bad.safetensors"), GetParam().bytes());
+  expect_format_error(dir.file("bad.safetensors"), GetParam().problem);
 }
 
-TEST(Safetensors, FileShorterThanTheLengthFieldIsTruncated) {
-  TempDir dir;
-  write_bytes(dir.file("short"), std::string("\x10\x00\x00", 3));
-  expect_format_error(dir.file("short"), "truncated");
-}
-
-TEST(Safetensors, HeaderLengthBeyondTheFile) {
-  TempDir dir;
-  write_bytes(dir.file("f"), u64_le(5000) + "{}");
-  expect_format_error(dir.file("f"), "extends beyond the end of the file");
-}
-
-TEST(Safetensors, AbsurdHeaderLength) {
-  TempDir dir;
-  write_bytes(dir.file("f"), u64_le(std::numeric_limits<std::uint64_t>::max()) + "{}");
-  expect_format_error(dir.file("f"), "absurdly large");
-}
-
-TEST(Safetensors, InvalidJson) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a": {"dtype": "F32",)", ""));
-  expect_format_error(dir.file("f"), "invalid JSON");
-}
-
-TEST(Safetensors, HeaderThatIsNotAnObject) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes("[1, 2, 3]", ""));
-  expect_format_error(dir.file("f"), "not an object");
-}
-
-TEST(Safetensors, UnknownDtype) {
-  TempDir dir;
-  write_bytes(dir.file("f"),
-              safetensors_bytes(R"({"a":{"dtype":"F33","shape":[1],"data_offsets":[0,4]}})", float_bytes({1})));
-  expect_format_error(dir.file("f"), "unknown dtype 'F33'");
-}
-
-TEST(Safetensors, ShapeThatDoesNotFitTheByteRange) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})",
-                                               float_bytes({1, 2})));
-  expect_format_error(dir.file("f"), "needs 12 bytes");
-}
-
-TEST(Safetensors, NegativeShapeEntry) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}})",
-                                               float_bytes({1})));
-  expect_format_error(dir.file("f"), "non-negative integers");
-}
-
-TEST(Safetensors, HugeShapeDoesNotOverflow) {
-  TempDir dir;
-  write_bytes(dir.file("f"),
-              safetensors_bytes(
-                  R"({"a":{"dtype":"F64","shape":[4294967296,4294967296,16],"data_offsets":[0,8]}})",
-                  float_bytes({1, 2})));
-  expect_format_error(dir.file("f"), "shape too large");
-}
-
-TEST(Safetensors, OffsetsBeyondTheDataSection) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}})",
-                                               float_bytes({1, 2})));
-  expect_format_error(dir.file("f"), "exceed the 8-byte data section");
-}
-
-TEST(Safetensors, OffsetsThatEndBeforeTheyBegin) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[0],"data_offsets":[8,4]}})",
-                                               float_bytes({1, 2})));
-  expect_format_error(dir.file("f"), "end before they begin");
-}
-
-TEST(Safetensors, TruncatedTensorData) {
-  TempDir dir;
-  const std::string full = safetensors_bytes(kTwoTensors, float_bytes({1, 2, 3}));
-  write_bytes(dir.file("f"), full.substr(0, full.size() - 3));
-  expect_format_error(dir.file("f"), "file truncated or offsets out of range");
-}
-
-TEST(Safetensors, OverlappingTensors) {
-  TempDir dir;
-  write_bytes(dir.file("f"),
-              safetensors_bytes(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
-                                R"("b":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}})",
-                                float_bytes({1, 2, 3})));
-  expect_format_error(dir.file("f"), "overlap");
-}
-
-TEST(Safetensors, UnusedBytesBetweenTensors) {
-  TempDir dir;
-  write_bytes(dir.file("f"),
-              safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},)"
-                                R"("b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}})",
-                                float_bytes({1, 2, 3})));
-  expect_format_error(dir.file("f"), "unused bytes");
-}
-
-TEST(Safetensors, TrailingBytesAfterTheLastTensor) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}})",
-                                               float_bytes({1, 2})));
-  expect_format_error(dir.file("f"), "trailing bytes");
-}
-
-TEST(Safetensors, MetadataValueThatIsNotAString) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"__metadata__":{"window":5}})", ""));
-  expect_format_error(dir.file("f"), "'window' is not a string");
-}
-
-TEST(Safetensors, UnknownFieldInATensorEntry) {
-  TempDir dir;
-  write_bytes(dir.file("f"),
-              safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4],"scale":2}})",
-                                float_bytes({1})));
-  expect_format_error(dir.file("f"), "unknown field 'scale'");
-}
-
-TEST(Safetensors, MissingFieldInATensorEntry) {
-  TempDir dir;
-  write_bytes(dir.file("f"), safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1]}})", float_bytes({1})));
-  expect_format_error(dir.file("f"), "lacks one of the fields");
-}
+INSTANTIATE_TEST_SUITE_P(
+    Cases, SafetensorsBadFile,
+    ::testing::Values(
+        BadFile{"EmptyFileIsTruncated",
+                []() -> std::string {
+                  return "";
+                },
+                "truncated"},
+        BadFile{"FileShorterThanTheLengthFieldIsTruncated",
+                []() -> std::string {
+                  return std::string("\x10\x00\x00", 3);
+                },
+                "truncated"},
+        BadFile{"HeaderLengthBeyondTheFile",
+                []() -> std::string {
+                  return u64_le(5000) + "{}";
+                },
+                "extends beyond the end of the file"},
+        BadFile{"AbsurdHeaderLength",
+                []() -> std::string {
+                  return u64_le(std::numeric_limits<std::uint64_t>::max()) + "{}";
+                },
+                "absurdly large"},
+        BadFile{"InvalidJson",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a": {"dtype": "F32",)",
+                                           "");
+                },
+                "invalid JSON"},
+        BadFile{"HeaderThatIsNotAnObject",
+                []() -> std::string {
+                  return safetensors_bytes("[1, 2, 3]", "");
+                },
+                "not an object"},
+        BadFile{"UnknownDtype",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F33","shape":[1],"data_offsets":[0,4]}})",
+                                           float_bytes({1}));
+                },
+                "unknown dtype 'F33'"},
+        BadFile{"ShapeThatDoesNotFitTheByteRange",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})",
+                                           float_bytes({1, 2}));
+                },
+                "needs 12 bytes"},
+        BadFile{"NegativeShapeEntry",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}})",
+                                           float_bytes({1}));
+                },
+                "non-negative integers"},
+        BadFile{"HugeShapeDoesNotOverflow",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F64","shape":[4294967296,4294967296,16],)"
+                                           R"("data_offsets":[0,8]}})",
+                                           float_bytes({1, 2}));
+                },
+                "shape too large"},
+        BadFile{"OffsetsBeyondTheDataSection",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}})",
+                                           float_bytes({1, 2}));
+                },
+                "exceed the 8-byte data section"},
+        BadFile{"OffsetsThatEndBeforeTheyBegin",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[0],"data_offsets":[8,4]}})",
+                                           float_bytes({1, 2}));
+                },
+                "end before they begin"},
+        BadFile{"TruncatedTensorData",
+                []() -> std::string {
+                  const std::string full = safetensors_bytes(kTwoTensors, float_bytes({1, 2, 3}));
+                  return full.substr(0, full.size() - 3);
+                },
+                "file truncated or offsets out of range"},
+        BadFile{"OverlappingTensors",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
+                                           R"("b":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}})",
+                                           float_bytes({1, 2, 3}));
+                },
+                "overlap"},
+        BadFile{"UnusedBytesBetweenTensors",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},)"
+                                           R"("b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}})",
+                                           float_bytes({1, 2, 3}));
+                },
+                "unused bytes"},
+        BadFile{"TrailingBytesAfterTheLastTensor",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}})",
+                                           float_bytes({1, 2}));
+                },
+                "trailing bytes"},
+        BadFile{"MetadataValueThatIsNotAString",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"__metadata__":{"window":5}})",
+                                           "");
+                },
+                "'window' is not a string"},
+        BadFile{"UnknownFieldInATensorEntry",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4],"scale":2}})",
+                                           float_bytes({1}));
+                },
+                "unknown field 'scale'"},
+        BadFile{"MissingFieldInATensorEntry",
+                []() -> std::string {
+                  return safetensors_bytes(R"({"a":{"dtype":"F32","shape":[1]}})",
+                                           float_bytes({1}));
+                },
+                "lacks one of the fields"}),
+    [](const ::testing::TestParamInfo<BadFile>& info) { return std::string(info.param.name); });
 
 // Value checks happen when a tensor is taken as real numbers.
 void expect_value_error(const std::string& path, const std::string& name, std::vector<std::int64_t> shape,
