@@ -1,7 +1,8 @@
-// GCC 12 reports a false -Wmaybe-uninitialized inside its own AVX-512 min/max intrinsics when Eigen's vectorized
-// tanh/logistic/minCoeff are inlined (GCC bug 105593, fixed in GCC 13).
+// GCC 12 reports a false -W(maybe-)uninitialized inside its own AVX-512 min/max intrinsics (_mm512_undefined_ps)
+// when Eigen's vectorized tanh/logistic/minCoeff are inlined (GCC bug 105593, fixed in GCC 13).
 #if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #endif
 #include "lbmpc/lstm.hpp"
 

@@ -12,8 +12,11 @@ layer, not on the head), so it has no effect with one layer.
 from __future__ import annotations
 
 import json
+import math
 import os
-from dataclasses import dataclass
+import time
+import tomllib
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -154,3 +157,366 @@ def export(
     path = Path(path)
     save_file(tensors, str(path), metadata=text)
     return path
+
+
+# ---- residual data sets ---------------------------------------------------------------------------------------------
+
+
+def residuals(nominal_arm: Any, x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
+    """One-step residuals of the nominal model (eq. 13): row k-1 holds ``dx_k = x_k - f_nom(x_{k-1}, u_{k-1})``.
+
+    Args:
+        nominal_arm: object with ``step(x, u, dt, substeps)`` (e.g. ``lbmpc.FlexibleArm`` of the nominal params).
+        x: measured states x_0 .. x_n, shape (n+1, nx).
+        u: applied inputs u_0 .. u_{n-1}, shape (n, 2) (the commanded input; the controller does not know noise).
+        dt: sampling time [s].
+    Returns:
+        (n, nx): dx_1 .. dx_n.
+    """
+    x = _finite_array(x, "x", 2)
+    u = _finite_array(u, "u", 2)
+    if x.shape[0] != u.shape[0] + 1 or u.shape[0] < 1:
+        raise ValueError(
+            f"x, u: expected shapes (n+1, nx) and (n, nu) with n >= 1, got {x.shape} and {u.shape}"
+        )
+    predicted = np.array([nominal_arm.step(x[k], u[k], dt, substeps) for k in range(u.shape[0])])
+    return x[1:] - predicted.reshape(x[1:].shape)
+
+
+def feature_rows(
+    feature_set: str, x: np.ndarray, u: np.ndarray, dx: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feature rows and their one-step-ahead targets for k = 1 .. n-1.
+
+    Args:
+        feature_set: "paper" (row ``[dx_k, u_k]``) or "state" (row ``[x_k, dx_k, u_k]``).
+        x: x_0 .. x_n (n+1, nx); u: u_0 .. u_{n-1} (n, 2); dx: dx_1 .. dx_n (n, nx) from `residuals`.
+    Returns:
+        features (n-1, n_in) for k = 1 .. n-1 and targets (n-1, nx) = dx_{k+1}.
+    """
+    if feature_set not in FEATURE_SETS:
+        raise ValueError(f"feature_set: expected one of {FEATURE_SETS}, got {feature_set!r}")
+    n = u.shape[0]
+    if x.shape[0] != n + 1 or dx.shape != (n, x.shape[1]) or n < 2:
+        raise ValueError(
+            f"x, u, dx: expected (n+1, nx), (n, 2), (n, nx), n >= 2; got {x.shape}, {u.shape}, {dx.shape}"
+        )
+    k = np.arange(1, n)  # feature time indices
+    blocks = [dx[k - 1], u[k]]
+    if feature_set == "state":
+        blocks.insert(0, x[k])
+    return np.hstack(blocks), dx[k]
+
+
+def make_windows(features: np.ndarray, targets: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """All windows of `window` consecutive rows (oldest first) and the target of each window's last row.
+
+    Returns (m, window, n_in) and (m, n_out) with m = len(features) - window + 1: window j holds rows
+    j .. j+window-1 and its target is targets[j+window-1].
+    """
+    if not isinstance(window, int) or window < 1:
+        raise ValueError(f"window: expected an integer >= 1, got {window!r}")
+    m = features.shape[0] - window + 1
+    if m < 1:
+        raise ValueError(f"window: {window} rows do not fit in {features.shape[0]} samples")
+    index = np.arange(m)[:, None] + np.arange(window)[None, :]
+    return features[index], targets[window - 1 :]
+
+
+@dataclass(frozen=True)
+class ResidualData:
+    """Windows of the time-ordered train and test parts, raw (not normalized), and the training statistics."""
+
+    train_windows: np.ndarray  # (m_train, p, n_in)
+    train_targets: np.ndarray  # (m_train, nx)
+    test_windows: np.ndarray  # (m_test, p, n_in)
+    test_targets: np.ndarray  # (m_test, nx)
+    test_time_index: np.ndarray  # (m_test,) sample index k+1 of each test target dx_{k+1}
+    norm: Normalization
+
+
+def split_windows(
+    features: np.ndarray, targets: np.ndarray, window: int, train_fraction: float = 0.8
+) -> ResidualData:
+    """Split the rows in time order (first `train_fraction` train, the rest test), then window each part on its own,
+    so no test row enters a training window; the normalization uses the training rows only."""
+    if not 0.0 < train_fraction < 1.0:
+        raise ValueError(f"train_fraction: expected a value in (0, 1), got {train_fraction!r}")
+    n = features.shape[0]
+    n_train = int(round(train_fraction * n))
+    if n_train < window or n - n_train < window:
+        raise ValueError(f"{n} samples are too few for window {window} with train_fraction {train_fraction}")
+    norm = Normalization.from_data(features[:n_train], targets[:n_train])
+    train_w, train_y = make_windows(features[:n_train], targets[:n_train], window)
+    test_w, test_y = make_windows(features[n_train:], targets[n_train:], window)
+    # Row r of `features` is sample k = r + 1; its target is dx_{k+1} = dx at sample r + 2.
+    test_index = np.arange(n_train + window - 1, n) + 2
+    return ResidualData(train_w, train_y, test_w, test_y, test_index, norm)
+
+
+# ---- training ----------------------------------------------------------------------------------------------------
+
+
+def _resolve_device(device: str) -> torch.device:
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise ValueError(f"device: expected 'cpu' or 'cuda', got {device!r}")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device: {device!r} was asked for but torch.cuda.is_available() is False")
+    return torch.device(device)
+
+
+def _mse(model: ResidualLSTM, windows: torch.Tensor, targets: torch.Tensor, batch: int = 4096) -> float:
+    model.eval()
+    total = 0.0
+    with torch.inference_mode():
+        for start in range(0, windows.shape[0], batch):
+            diff = model(windows[start : start + batch]) - targets[start : start + batch]
+            total += float(diff.pow(2).sum())
+    return total / (windows.shape[0] * targets.shape[1])
+
+
+def train(
+    model: ResidualLSTM,
+    data: ResidualData,
+    *,
+    lr: float = 5e-4,
+    epochs: int = 6,
+    batch_size: int = 64,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+) -> dict[str, list[float]]:
+    """Adam on the MSE of the normalized residual (eq. 7), shuffled mini-batches from a seeded generator.
+
+    Returns the history ``{"train_loss": [...], "test_loss": [...]}`` (per epoch; train = mean over the epoch's
+    batches with dropout on, test = eval mode after the epoch), both in normalized units.
+    """
+    from tqdm import tqdm
+
+    for name, value in (("epochs", epochs), ("batch_size", batch_size)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    if not (math.isfinite(lr) and lr > 0):
+        raise ValueError(f"lr: expected a finite value > 0, got {lr!r}")
+    dev = _resolve_device(device)
+    torch.manual_seed(seed)  # dropout masks
+    generator = torch.Generator().manual_seed(seed)
+    norm = data.norm
+
+    def tensors(windows: np.ndarray, targets: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        w = torch.from_numpy(norm.normalize_features(windows).astype(np.float32)).to(dev)
+        return w, torch.from_numpy(norm.normalize_targets(targets).astype(np.float32)).to(dev)
+
+    train_w, train_y = tensors(data.train_windows, data.train_targets)
+    test_w, test_y = tensors(data.test_windows, data.test_targets)
+    model.to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    loss_fn = torch.nn.MSELoss()
+    history: dict[str, list[float]] = {"train_loss": [], "test_loss": []}
+    n = train_w.shape[0]
+    for epoch in range(epochs):
+        model.train()
+        order = torch.randperm(n, generator=generator).to(dev)
+        total = 0.0
+        batches = tqdm(
+            range(0, n, batch_size), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False
+        )
+        for start in batches:
+            idx = order[start : start + batch_size]
+            optimizer.zero_grad()
+            loss = loss_fn(model(train_w[idx]), train_y[idx])
+            loss.backward()
+            optimizer.step()
+            total += float(loss) * idx.shape[0]
+        history["train_loss"].append(total / n)
+        history["test_loss"].append(_mse(model, test_w, test_y))
+    model.to("cpu").eval()
+    return history
+
+
+# ---- configuration and the Fig. 5 job ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Every setting of `fit`; the defaults are the paper's values (configs/paper.toml holds the same)."""
+
+    # [plant]: the actual plant the data come from
+    uncertainty: float = 0.2  # parameter perturbation level in [0, 1)
+    n_modes: int = 2  # assumed modes of the flexible link
+    noise_variance: float = 0.2  # joint-torque noise variance [(N m)^2]
+    substeps: int = 1  # RK4 substeps per sample (plant and nominal model)
+    # [data]
+    duration: float = 150.0  # excitation length [s]
+    dt: float = 0.01  # sampling time [s]
+    amplitude: float = 6.0  # excitation u_k = -amplitude cos(omega k dt) on both joints [N m]
+    omega: float = 0.1  # [rad/s]
+    feature_set: str = "paper"  # "paper" [dx, u] or "state" [x, dx, u]
+    window: int = 5  # p
+    train_fraction: float = 0.8
+    # [model]
+    hidden: int = 512
+    layers: int = 2
+    dropout: float = 0.3  # between LSTM layers only (PyTorch semantics)
+    # [training]
+    lr: float = 5e-4
+    epochs: int = 6
+    batch_size: int = 64
+    device: str = "cpu"
+    seed: int = 0  # perturbation signs, torque noise, weight init, dropout, batch order
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            wanted = {"float": float, "int": int, "str": str}[f.type]
+            if wanted is float and isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, f.name, float(value))
+            elif not isinstance(value, wanted) or isinstance(value, bool):
+                raise ValueError(f"{f.name}: expected a {f.type}, got {value!r}")
+        checks = [
+            ("uncertainty", 0.0 <= self.uncertainty < 1.0, "[0, 1)"),
+            ("n_modes", 1 <= self.n_modes <= 4, "1..4"),
+            ("noise_variance", 0.0 <= self.noise_variance < math.inf, ">= 0"),
+            ("substeps", 1 <= self.substeps <= 100, "1..100"),
+            ("duration", 0.0 < self.duration < math.inf, "> 0"),
+            ("dt", 0.0 < self.dt <= 1.0, "(0, 1]"),
+            ("amplitude", math.isfinite(self.amplitude), "finite"),
+            ("omega", math.isfinite(self.omega), "finite"),
+            ("feature_set", self.feature_set in FEATURE_SETS, " or ".join(FEATURE_SETS)),
+            ("window", 1 <= self.window <= 64, "1..64"),
+            ("train_fraction", 0.0 < self.train_fraction < 1.0, "(0, 1)"),
+            ("hidden", 8 <= self.hidden <= 1024, "8..1024"),
+            ("layers", 1 <= self.layers <= 3, "1..3"),
+            ("dropout", 0.0 <= self.dropout < 1.0, "[0, 1)"),
+            ("lr", 0.0 < self.lr < math.inf, "> 0"),
+            ("epochs", 1 <= self.epochs <= 10000, "1..10000"),
+            ("batch_size", 1 <= self.batch_size <= 1_000_000, "1..1000000"),
+            ("seed", self.seed >= 0, ">= 0"),
+        ]
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"{name}: expected {allowed}, got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike, **overrides: Any) -> FitConfig:
+        """Read a config file ([plant], [data], [model], [training] tables of the fields), then apply overrides."""
+        with open(path, "rb") as f:
+            try:
+                document = tomllib.load(f)
+            except tomllib.TOMLDecodeError as error:
+                raise ValueError(f"{path}: invalid TOML: {error}") from error
+        values: dict[str, Any] = {}
+        known = {f.name for f in fields(cls)}
+        for table, entries in document.items():
+            if table not in ("plant", "data", "model", "training") or not isinstance(entries, dict):
+                raise ValueError(f"{path}: unknown table [{table}] (expected plant, data, model, training)")
+            for key, value in entries.items():
+                if key not in known:
+                    raise ValueError(f"{path}: unknown setting '{key}' in [{table}]")
+                values[key] = value
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    model_path: Path
+    metrics_path: Path
+    figure_path: Path
+    metrics: dict
+    wall_time_s: float
+
+
+def state_layout(n_modes: int) -> list[str]:
+    """Names of the state components x = [q, qdot], q = [theta1, theta2, delta_1..delta_m]."""
+    q = ["theta1", "theta2"] + [f"delta{i + 1}" for i in range(n_modes)]
+    return q + [f"d{name}" for name in q]
+
+
+def residual_metrics(actual: np.ndarray, predicted: np.ndarray) -> dict[str, list[float]]:
+    """Per component: RMSE of the prediction, RMSE of predicting zero (the nominal model alone), and R^2."""
+    error = predicted - actual
+    ss_res = np.sum(error**2, axis=0)
+    ss_tot = np.sum((actual - actual.mean(axis=0)) ** 2, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r2 = np.where(ss_tot > 0, 1.0 - ss_res / np.where(ss_tot > 0, ss_tot, 1.0), np.nan)
+    return {
+        "rmse": np.sqrt(np.mean(error**2, axis=0)).tolist(),
+        "rmse_zero_prediction": np.sqrt(np.mean(actual**2, axis=0)).tolist(),
+        "r2": r2.tolist(),
+    }
+
+
+def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) -> FitResult:
+    """The paper's Fig. 5 job: data from the actual plant, training, export, metrics and the residual figure.
+
+    Writes out_dir/model.safetensors, out_dir/fit_metrics.json and out_dir/fig5_residuals.png.
+    """
+    from lbmpc import ArmParams, FlexibleArm
+    from lbmpc.plant import ActualPlant, paper_excitation, simulate
+    from lbmpc.plots import plot_residual_fit
+
+    start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    c = config
+    nominal_params = ArmParams()
+    nominal_params.n_modes = c.n_modes
+    actual_params = nominal_params.perturbed(c.uncertainty, c.seed)
+    plant = ActualPlant(
+        actual_params, dt=c.dt, noise_variance=c.noise_variance, seed=c.seed, substeps=c.substeps
+    )
+    n = round(c.duration / c.dt)
+    sim = simulate(
+        plant, np.zeros(plant.nx), paper_excitation(n, c.dt, c.amplitude, c.omega), progress=progress
+    )
+    dx = residuals(FlexibleArm(nominal_params), sim.x, sim.u, c.dt, c.substeps)
+    features, targets = feature_rows(c.feature_set, sim.x, sim.u, dx)
+    data = split_windows(features, targets, c.window, c.train_fraction)
+
+    torch.manual_seed(c.seed)
+    model = ResidualLSTM(
+        features.shape[1], targets.shape[1], hidden=c.hidden, layers=c.layers, dropout=c.dropout
+    )
+    history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed, device=c.device,
+                    progress=progress)  # fmt: skip
+    predicted = predict_raw(model, data.norm, data.test_windows)
+    layout = state_layout(c.n_modes)
+    metrics = {
+        "config": asdict(c),
+        "seed": c.seed,
+        "nominal_fingerprint": nominal_params.fingerprint(),
+        "actual_fingerprint": actual_params.fingerprint(),
+        "state_layout": layout,
+        "n_train_windows": int(data.train_windows.shape[0]),
+        "n_test_windows": int(data.test_windows.shape[0]),
+        **history,
+        "test": residual_metrics(data.test_targets, predicted),
+    }
+    model_path = export(
+        model,
+        out / "model.safetensors",
+        data.norm,
+        {
+            "feature_set": c.feature_set,
+            "window": c.window,
+            "nx": plant.nx,
+            "dt": c.dt,
+            "nominal_fingerprint": nominal_params.fingerprint(),
+            "actual_fingerprint": actual_params.fingerprint(),
+            "state_layout": layout,
+            "dropout": c.dropout,
+            "train_loss": history["train_loss"],
+            "test_loss": history["test_loss"],
+            "config": asdict(c),
+        },
+    )
+    figure_path = plot_residual_fit(
+        data.test_time_index * c.dt, data.test_targets, predicted, layout, out / "fig5_residuals.png",
+        title=f"residual fit on the test data, uncertainty {c.uncertainty}",
+    )  # fmt: skip
+    wall = time.perf_counter() - start
+    metrics["wall_time_s"] = wall
+    metrics_path = out / "fit_metrics.json"
+    metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+    return FitResult(model_path, metrics_path, figure_path, metrics, wall)

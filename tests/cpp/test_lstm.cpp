@@ -1,5 +1,10 @@
 // lbmpc::Lstm: the forward pass against an independent double-precision reference written from the PyTorch
 // equations, save/load round trips, and one test per invalid model file.
+// GCC 12 false positive in its AVX-512 intrinsics under Eigen's vectorized reductions (GCC bug 105593).
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#endif
 #include <gtest/gtest.h>
 
 #include <cmath>

@@ -9,6 +9,11 @@
 
 #include "lbmpc/lstm.hpp"
 
+// The replacement operator new/delete pair is malloc/free by design.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
+
 namespace {
 std::atomic<long> g_allocations{0};
 }  // namespace
