@@ -3,6 +3,7 @@ include(GoogleTest)
 
 add_executable(lbmpc_cpp_tests
   test_osqp.cpp
+  test_arm.cpp
   test_safetensors.cpp
   test_lstm.cpp
 )
