@@ -54,10 +54,50 @@ def _run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_fit(sub: argparse._SubParsersAction) -> None:
+    from dataclasses import fields
+
+    from lbmpc.learning import FitConfig
+
+    p = sub.add_parser(
+        "fit",
+        help="train the residual LSTM on the actual plant (the paper's Fig. 5)",
+        description="Build the residual data set from the actual plant, train the LSTM, export it, and write "
+        "model.safetensors, fit_metrics.json and fig5_residuals.png to --out. Settings come from --config "
+        "(default: the paper's values, as in configs/paper.toml); every setting can be overridden below.",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--config", type=Path, default=None, help="TOML config file (default: the paper's settings)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    defaults = FitConfig()
+    for f in fields(FitConfig):
+        kind = {"float": float, "int": int, "str": str}[f.type]
+        p.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=kind, default=None,
+                       metavar=f.type.upper(), help=f"(paper: {getattr(defaults, f.name)!r})")  # fmt: skip
+    p.set_defaults(run=_run_fit)
+
+
+def _run_fit(args: argparse.Namespace) -> int:
+    from dataclasses import fields
+
+    from lbmpc.learning import FitConfig, fit
+
+    overrides = {f.name: getattr(args, f.name) for f in fields(FitConfig)}
+    if args.config is not None:
+        config = FitConfig.from_toml(args.config, **overrides)
+    else:
+        config = FitConfig(**{k: v for k, v in overrides.items() if v is not None})
+    result = fit(config, args.out, progress=not args.quiet)
+    test = result.metrics["test"]
+    print(f"wrote {result.model_path}, {result.metrics_path} and {result.figure_path} in {result.wall_time_s:.1f} s")
+    print("test R^2 per state component: " + ", ".join(f"{r:.3f}" for r in test["r2"]))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lbmpc", description="learning-based MPC for the flexible arm")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo,):
+    for add in (_add_demo, _add_fit):
         add(sub)
     return parser
 

@@ -108,9 +108,7 @@ class ResidualLSTM(torch.nn.Module):
         return self.head(sequence[:, -1, :])
 
 
-def predict_raw(
-    model: ResidualLSTM, norm: Normalization, windows: np.ndarray, batch: int = 4096
-) -> np.ndarray:
+def predict_raw(model: ResidualLSTM, norm: Normalization, windows: np.ndarray, batch: int = 4096) -> np.ndarray:
     """Raw windows (n, p, n_in) -> raw residual predictions (n, n_out) with the model in eval mode (CPU)."""
     w = _finite_array(windows, "windows", 3)
     was_training = model.training
@@ -130,9 +128,7 @@ def predict_raw(
 # ---- export ------------------------------------------------------------------------------------------------
 
 
-def export(
-    model: ResidualLSTM, path: str | os.PathLike, norm: Normalization, metadata: dict | None = None
-) -> Path:
+def export(model: ResidualLSTM, path: str | os.PathLike, norm: Normalization, metadata: dict | None = None) -> Path:
     """Write `model` (float32 weights), `norm` (float64) and JSON-able `metadata` to one .safetensors file.
 
     Required metadata keys: feature_set ("paper" | "state"), nx, dt, nominal_fingerprint; window (5).
@@ -176,16 +172,12 @@ def residuals(nominal_arm: Any, x: np.ndarray, u: np.ndarray, dt: float, substep
     x = _finite_array(x, "x", 2)
     u = _finite_array(u, "u", 2)
     if x.shape[0] != u.shape[0] + 1 or u.shape[0] < 1:
-        raise ValueError(
-            f"x, u: expected shapes (n+1, nx) and (n, nu) with n >= 1, got {x.shape} and {u.shape}"
-        )
+        raise ValueError(f"x, u: expected shapes (n+1, nx) and (n, nu) with n >= 1, got {x.shape} and {u.shape}")
     predicted = np.array([nominal_arm.step(x[k], u[k], dt, substeps) for k in range(u.shape[0])])
     return x[1:] - predicted.reshape(x[1:].shape)
 
 
-def feature_rows(
-    feature_set: str, x: np.ndarray, u: np.ndarray, dx: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def feature_rows(feature_set: str, x: np.ndarray, u: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Feature rows and their one-step-ahead targets for k = 1 .. n-1.
 
     Args:
@@ -198,9 +190,7 @@ def feature_rows(
         raise ValueError(f"feature_set: expected one of {FEATURE_SETS}, got {feature_set!r}")
     n = u.shape[0]
     if x.shape[0] != n + 1 or dx.shape != (n, x.shape[1]) or n < 2:
-        raise ValueError(
-            f"x, u, dx: expected (n+1, nx), (n, 2), (n, nx), n >= 2; got {x.shape}, {u.shape}, {dx.shape}"
-        )
+        raise ValueError(f"x, u, dx: expected (n+1, nx), (n, 2), (n, nx), n >= 2; got {x.shape}, {u.shape}, {dx.shape}")
     k = np.arange(1, n)  # feature time indices
     blocks = [dx[k - 1], u[k]]
     if feature_set == "state":
@@ -235,15 +225,13 @@ class ResidualData:
     norm: Normalization
 
 
-def split_windows(
-    features: np.ndarray, targets: np.ndarray, window: int, train_fraction: float = 0.8
-) -> ResidualData:
+def split_windows(features: np.ndarray, targets: np.ndarray, window: int, train_fraction: float = 0.8) -> ResidualData:
     """Split the rows in time order (first `train_fraction` train, the rest test), then window each part on its own,
     so no test row enters a training window; the normalization uses the training rows only."""
     if not 0.0 < train_fraction < 1.0:
         raise ValueError(f"train_fraction: expected a value in (0, 1), got {train_fraction!r}")
     n = features.shape[0]
-    n_train = int(round(train_fraction * n))
+    n_train = round(train_fraction * n)
     if n_train < window or n - n_train < window:
         raise ValueError(f"{n} samples are too few for window {window} with train_fraction {train_fraction}")
     norm = Normalization.from_data(features[:n_train], targets[:n_train])
@@ -318,16 +306,14 @@ def train(
         model.train()
         order = torch.randperm(n, generator=generator).to(dev)
         total = 0.0
-        batches = tqdm(
-            range(0, n, batch_size), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False
-        )
+        batches = tqdm(range(0, n, batch_size), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for start in batches:
             idx = order[start : start + batch_size]
             optimizer.zero_grad()
             loss = loss_fn(model(train_w[idx]), train_y[idx])
             loss.backward()
             optimizer.step()
-            total += float(loss) * idx.shape[0]
+            total += loss.item() * idx.shape[0]
         history["train_loss"].append(total / n)
         history["test_loss"].append(_mse(model, test_w, test_y))
     model.to("cpu").eval()
@@ -460,24 +446,17 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     c = config
-    nominal_params = ArmParams()
-    nominal_params.n_modes = c.n_modes
+    nominal_params = ArmParams(n_modes=c.n_modes)
     actual_params = nominal_params.perturbed(c.uncertainty, c.seed)
-    plant = ActualPlant(
-        actual_params, dt=c.dt, noise_variance=c.noise_variance, seed=c.seed, substeps=c.substeps
-    )
+    plant = ActualPlant(actual_params, dt=c.dt, noise_variance=c.noise_variance, seed=c.seed, substeps=c.substeps)
     n = round(c.duration / c.dt)
-    sim = simulate(
-        plant, np.zeros(plant.nx), paper_excitation(n, c.dt, c.amplitude, c.omega), progress=progress
-    )
+    sim = simulate(plant, np.zeros(plant.nx), paper_excitation(n, c.dt, c.amplitude, c.omega), progress=progress)
     dx = residuals(FlexibleArm(nominal_params), sim.x, sim.u, c.dt, c.substeps)
     features, targets = feature_rows(c.feature_set, sim.x, sim.u, dx)
     data = split_windows(features, targets, c.window, c.train_fraction)
 
     torch.manual_seed(c.seed)
-    model = ResidualLSTM(
-        features.shape[1], targets.shape[1], hidden=c.hidden, layers=c.layers, dropout=c.dropout
-    )
+    model = ResidualLSTM(features.shape[1], targets.shape[1], hidden=c.hidden, layers=c.layers, dropout=c.dropout)
     history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed, device=c.device,
                     progress=progress)  # fmt: skip
     predicted = predict_raw(model, data.norm, data.test_windows)

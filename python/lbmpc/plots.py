@@ -50,3 +50,31 @@ def plot_open_loop(result: SimResult, arm: FlexibleArm, path: str | Path, title:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_residual_fit(
+    t: np.ndarray, actual: np.ndarray, predicted: np.ndarray, names: list[str], path: str | Path, title: str = ""
+) -> Path:
+    """The paper's Fig. 5: actual vs predicted one-step residual over time, joint angles and joint rates.
+
+    Args:
+        t: (m,) times of the residuals [s]; actual, predicted: (m, nx) residuals; names: nx state names.
+    """
+    path = Path(path)
+    nq = actual.shape[1] // 2
+    joints = [0, 1, nq, nq + 1]  # theta1, theta2 and their rates
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, constrained_layout=True)
+    for ax, i in zip(axes.ravel(), joints, strict=True):
+        ax.plot(t, actual[:, i], "k", lw=0.8, label="actual residual")
+        ax.plot(t, predicted[:, i], "C1", lw=0.8, alpha=0.85, label="LSTM prediction")
+        unit = "rad" if i < nq else "rad/s"
+        ax.set(ylabel=f"d{names[i]} [{unit}]", title=f"residual of {names[i]}")
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
