@@ -21,6 +21,11 @@ if(LBMPC_SANITIZE)
 endif()
 if(LBMPC_NATIVE)
   add_compile_options(-march=native)
+  # GCC 12 reports -Wmaybe-uninitialized inside its own AVX-512 intrinsics (avx512fintrin.h, the
+  # _mm256_undefined_pd() of _mm512_extractf64x4_pd) wherever Eigen's transposed matrix-vector product is inlined.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-maybe-uninitialized>)
+  endif()
 endif()
 
 find_package(Eigen3 3.4 QUIET NO_MODULE)
@@ -43,6 +48,9 @@ add_library(lbmpc_core STATIC
   cpp/src/lstm.cpp
   cpp/src/condenser.cpp
   cpp/src/osqp_qp.cpp
+  cpp/src/inverse_kinematics.cpp
+  cpp/src/riccati.cpp
+  cpp/src/residual_predictor.cpp
   cpp/src/controller.cpp
 )
 target_include_directories(lbmpc_core PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")

@@ -1,2 +1,181 @@
-// placeholder: filled by its issue
-namespace lbmpc {}
+#include "lbmpc/condenser.hpp"
+
+#include <stdexcept>
+#include <string>
+
+namespace lbmpc {
+
+namespace {
+void require_sizes(int nx, int nu, int horizon) {
+  if (nx < 1 || nu < 1 || horizon < 1) {
+    throw std::invalid_argument("Condenser: nx, nu and horizon must be >= 1, got nx=" + std::to_string(nx) +
+                                ", nu=" + std::to_string(nu) + ", horizon=" + std::to_string(horizon));
+  }
+}
+}  // namespace
+
+LinearizedPrediction::LinearizedPrediction(int nx_, int nu_, int horizon_)
+    : nx(nx_),
+      nu(nu_),
+      horizon(horizon_),
+      A(Eigen::MatrixXd::Zero(nx_, nx_ * horizon_)),
+      B(Eigen::MatrixXd::Zero(nx_, nu_ * horizon_)),
+      states(Eigen::MatrixXd::Zero(nx_, horizon_ + 1)),
+      tip(Eigen::MatrixXd::Zero(2, horizon_)),
+      tip_jacobian(Eigen::MatrixXd::Zero(2, nx_ * horizon_)),
+      u_guess(Eigen::MatrixXd::Zero(nu_, horizon_)),
+      u_prev(Eigen::VectorXd::Zero(nu_)) {
+  require_sizes(nx_, nu_, horizon_);
+}
+
+CondenserCost::CondenserCost(int nx, int nu, int horizon)
+    : tip_ref(Eigen::MatrixXd::Zero(2, horizon)),
+      state_ref(Eigen::MatrixXd::Zero(nx, horizon)),
+      tip_weight(Eigen::Matrix2d::Identity()),
+      state_weight(Eigen::VectorXd::Zero(nx)),
+      terminal_weight(Eigen::MatrixXd::Zero(nx, nx)),
+      du_weight(Eigen::VectorXd::Ones(nu)) {
+  require_sizes(nx, nu, horizon);
+}
+
+Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(horizon) {
+  require_sizes(nx, nu, horizon);
+  const int n = nu * horizon;
+  sensitivity_ = Eigen::MatrixXd::Zero(nx * horizon, n);
+  stage_hessian_ = Eigen::MatrixXd::Zero(nx, nx * horizon);
+  stage_gradient_ = Eigen::MatrixXd::Zero(nx, horizon);
+  costate_ = Eigen::MatrixXd::Zero(nx, horizon);
+  hessian_column_ = Eigen::MatrixXd::Zero(nx, nu);
+  hessian_column_next_ = Eigen::MatrixXd::Zero(nx, nu);
+  input_hessian_ = Eigen::MatrixXd::Zero(n, n);
+  input_gradient_ = Eigen::VectorXd::Zero(n);
+  input_offset_ = Eigen::VectorXd::Zero(n);
+  input_scratch_ = Eigen::VectorXd::Zero(n);
+  state_scratch_ = Eigen::VectorXd::Zero(nx * horizon);
+  state_error_ = Eigen::VectorXd::Zero(nx);
+  weighted_state_error_ = Eigen::VectorXd::Zero(nx);
+  weighted_jacobian_ = Eigen::MatrixXd::Zero(2, nx);
+  P_ = Eigen::MatrixXd::Zero(n, n);
+  q_ = Eigen::VectorXd::Zero(n);
+  constraints_ = Eigen::MatrixXd::Zero(2 * n, n);
+  constraints_.topRows(n).setIdentity();
+  for (int i = 0; i < horizon; ++i) {
+    for (int j = 0; j <= i; ++j) constraints_.block(n + i * nu, j * nu, nu, nu).setIdentity();
+  }
+  lower_ = Eigen::VectorXd::Zero(2 * n);
+  upper_ = Eigen::VectorXd::Zero(2 * n);
+}
+
+void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& cost) {
+  const int nx = nx_, nu = nu_, H = horizon_;
+
+  // Sensitivities S(l, j) = d x_{l+1} / d u_j: B_j on the diagonal, A_l S(l-1, j) below it.
+  for (int j = 0; j < H; ++j) {
+    sensitivity_.block(j * nx, j * nu, nx, nu) = lin.B.middleCols(j * nu, nu);
+    for (int l = j + 1; l < H; ++l) {
+      sensitivity_.block(l * nx, j * nu, nx, nu).noalias() =
+          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, j * nu, nx, nu);
+    }
+  }
+
+  // Stage Hessians and gradients of J in the state x_{l+1}, and J at the guess.
+  double cost_at_guess = 0.0;
+  for (int l = 0; l < H; ++l) {
+    const auto C = lin.tip_jacobian.middleCols(l * nx, nx);
+    auto Hx = stage_hessian_.middleCols(l * nx, nx);
+    auto g = stage_gradient_.col(l);
+    const Eigen::Vector2d tip_error = lin.tip.col(l) - cost.tip_ref.col(l);
+    const Eigen::Vector2d weighted_tip_error = cost.tip_weight * tip_error;
+    weighted_jacobian_.noalias() = cost.tip_weight * C;
+    Hx.noalias() = C.transpose() * weighted_jacobian_;
+    g.noalias() = C.transpose() * weighted_tip_error;
+    cost_at_guess += tip_error.dot(weighted_tip_error);
+    state_error_ = lin.states.col(l + 1) - cost.state_ref.col(l);
+    if (l + 1 < H) {
+      weighted_state_error_ = cost.state_weight.cwiseProduct(state_error_);
+      Hx.diagonal() += cost.state_weight;
+    } else {
+      weighted_state_error_.noalias() = cost.terminal_weight * state_error_;
+      Hx += cost.terminal_weight;
+    }
+    g += weighted_state_error_;
+    cost_at_guess += state_error_.dot(weighted_state_error_);
+  }
+
+  // Gradient in the inputs: gu_j = B_j' lambda_j, lambda_l = g_l + A_{l+1}' lambda_{l+1}.
+  costate_.col(H - 1) = stage_gradient_.col(H - 1);
+  for (int l = H - 2; l >= 0; --l) {
+    costate_.col(l) = stage_gradient_.col(l);
+    costate_.col(l).noalias() += lin.A.middleCols((l + 1) * nx, nx).transpose() * costate_.col(l + 1);
+  }
+  for (int j = 0; j < H; ++j) {
+    input_gradient_.segment(j * nu, nu).noalias() = lin.B.middleCols(j * nu, nu).transpose() * costate_.col(j);
+  }
+
+  // Hessian in the inputs, column block j: Hu(i, j) = B_i' M_i, M_i = Hx_i S(i, j) + A_{i+1}' M_{i+1}.
+  for (int j = 0; j < H; ++j) {
+    for (int i = H - 1; i >= j; --i) {
+      hessian_column_.noalias() = stage_hessian_.middleCols(i * nx, nx) * sensitivity_.block(i * nx, j * nu, nx, nu);
+      if (i + 1 < H) hessian_column_.noalias() += lin.A.middleCols((i + 1) * nx, nx).transpose() * hessian_column_next_;
+      input_hessian_.block(i * nu, j * nu, nu, nu).noalias() =
+          lin.B.middleCols(i * nu, nu).transpose() * hessian_column_;
+      hessian_column_next_ = hessian_column_;
+    }
+  }
+  for (int j = 0; j < H; ++j) {
+    for (int i = 0; i < j; ++i) {
+      input_hessian_.block(i * nu, j * nu, nu, nu) = input_hessian_.block(j * nu, i * nu, nu, nu).transpose();
+    }
+  }
+
+  // Offset of the inputs: u = u_guess + (G dU + d0), d0 = u_prev stacked - u_guess.
+  for (int l = 0; l < H; ++l) input_offset_.segment(l * nu, nu) = lin.u_prev - lin.u_guess.col(l);
+  input_scratch_.noalias() = input_hessian_ * input_offset_;
+  constant_ = cost_at_guess + 2.0 * input_gradient_.dot(input_offset_) + input_offset_.dot(input_scratch_);
+  input_scratch_ += input_gradient_;
+
+  // q = 2 G' (gu + Hu d0): suffix sums of the blocks.
+  q_ = 2.0 * input_scratch_;
+  for (int a = H - 2; a >= 0; --a) q_.segment(a * nu, nu) += q_.segment((a + 1) * nu, nu);
+
+  // P = 2 (G' Hu G + R): suffix sums over block rows, then block columns.
+  P_ = 2.0 * input_hessian_;
+  for (int a = H - 2; a >= 0; --a) P_.middleRows(a * nu, nu) += P_.middleRows((a + 1) * nu, nu);
+  for (int b = H - 2; b >= 0; --b) P_.middleCols(b * nu, nu) += P_.middleCols((b + 1) * nu, nu);
+  for (int l = 0; l < H; ++l) P_.diagonal().segment(l * nu, nu) += 2.0 * cost.du_weight;
+}
+
+void Condenser::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev,
+                           const Eigen::Ref<const Eigen::VectorXd>& u_max,
+                           const Eigen::Ref<const Eigen::VectorXd>& du_max) {
+  const int n = nu_ * horizon_;
+  for (int l = 0; l < horizon_; ++l) {
+    lower_.segment(l * nu_, nu_) = -du_max;
+    upper_.segment(l * nu_, nu_) = du_max;
+    lower_.segment(n + l * nu_, nu_) = -u_max - u_prev;
+    upper_.segment(n + l * nu_, nu_) = u_max - u_prev;
+  }
+}
+
+void Condenser::predict(const LinearizedPrediction& lin, const Eigen::Ref<const Eigen::VectorXd>& dU,
+                        Eigen::Ref<Eigen::MatrixXd> states, Eigen::Ref<Eigen::MatrixXd> tips) {
+  const int nx = nx_, nu = nu_, H = horizon_;
+  // input_scratch_ = G dU + d0, the change of the inputs from the guess.
+  input_scratch_.segment(0, nu) = dU.segment(0, nu);
+  for (int l = 1; l < H; ++l) input_scratch_.segment(l * nu, nu) = input_scratch_.segment((l - 1) * nu, nu) + dU.segment(l * nu, nu);
+  for (int l = 0; l < H; ++l) input_scratch_.segment(l * nu, nu) += lin.u_prev - lin.u_guess.col(l);
+  state_scratch_.noalias() = sensitivity_ * input_scratch_;
+  for (int l = 0; l < H; ++l) {
+    states.col(l) = lin.states.col(l + 1) + state_scratch_.segment(l * nx, nx);
+    tips.col(l) = lin.tip.col(l);
+    tips.col(l).noalias() += lin.tip_jacobian.middleCols(l * nx, nx) * state_scratch_.segment(l * nx, nx);
+  }
+}
+
+void Condenser::inputs(const Eigen::Ref<const Eigen::VectorXd>& u_prev, const Eigen::Ref<const Eigen::VectorXd>& dU,
+                       Eigen::Ref<Eigen::MatrixXd> u) const {
+  u.col(0) = u_prev + dU.segment(0, nu_);
+  for (int l = 1; l < horizon_; ++l) u.col(l) = u.col(l - 1) + dU.segment(l * nu_, nu_);
+}
+
+}  // namespace lbmpc

@@ -1,2 +1,197 @@
-// placeholder: filled by its issue
-namespace lbmpc {}
+#include "lbmpc/osqp_qp.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+extern "C" {
+#include <osqp.h>
+}
+
+namespace lbmpc {
+
+namespace {
+template <class T>
+void require(bool ok, const char* name, const char* range, T value) {
+  if (!ok) throw std::invalid_argument(std::string("OsqpSettings.") + name + ": expected " + range + ", got " + std::to_string(value));
+}
+
+/// Compressed-column storage owned by std::vectors, as an OSQP csc view.
+struct CscMatrix {
+  std::vector<c_float> values;
+  std::vector<c_int> row_index;
+  std::vector<c_int> column_start;
+  csc view{};
+  void finish(c_int rows, c_int cols) {
+    view.nzmax = static_cast<c_int>(values.size());
+    view.m = rows;
+    view.n = cols;
+    view.p = column_start.data();
+    view.i = row_index.data();
+    view.x = values.data();
+    view.nz = -1;
+  }
+};
+}  // namespace
+
+struct OsqpQp::Workspace {
+  OSQPWorkspace* osqp = nullptr;
+};
+
+void OsqpSettings::validate() const {
+  require(eps_abs > 0.0 && std::isfinite(eps_abs), "eps_abs", "a finite value > 0", eps_abs);
+  require(eps_rel >= 0.0 && std::isfinite(eps_rel), "eps_rel", "a finite value >= 0", eps_rel);
+  require(max_iter >= 1, "max_iter", ">= 1", max_iter);
+  require(rho > 0.0 && std::isfinite(rho), "rho", "a finite value > 0", rho);
+  require(adaptive_rho_interval >= 0, "adaptive_rho_interval", ">= 0", adaptive_rho_interval);
+  require(check_termination >= 1, "check_termination", ">= 1", check_termination);
+}
+
+OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings)
+    : n_(static_cast<int>(constraint_matrix.cols())), m_(static_cast<int>(constraint_matrix.rows())) {
+  settings.validate();
+  if (n_ < 1 || m_ < 1) throw std::invalid_argument("OsqpQp: constraint_matrix must have at least one row and column");
+
+  // P: dense upper triangle with the identity as set-up values (replaced by every solve).
+  CscMatrix P;
+  P.column_start.push_back(0);
+  for (int j = 0; j < n_; ++j) {
+    for (int i = 0; i <= j; ++i) {
+      P.row_index.push_back(i);
+      P.values.push_back(i == j ? 1.0 : 0.0);
+    }
+    P.column_start.push_back(static_cast<c_int>(P.values.size()));
+  }
+  P.finish(n_, n_);
+  P_values_.assign(P.values.size(), 0.0);
+  warm_x_ = Eigen::VectorXd::Zero(n_);
+  warm_y_ = Eigen::VectorXd::Zero(m_);
+
+  CscMatrix A;
+  A.column_start.push_back(0);
+  for (int j = 0; j < n_; ++j) {
+    for (int i = 0; i < m_; ++i) {
+      if (constraint_matrix(i, j) != 0.0) {
+        A.row_index.push_back(i);
+        A.values.push_back(constraint_matrix(i, j));
+      }
+    }
+    A.column_start.push_back(static_cast<c_int>(A.values.size()));
+  }
+  A.finish(m_, n_);
+
+  std::vector<c_float> q(n_, 0.0), l(m_, -OSQP_INFTY), u(m_, OSQP_INFTY);
+  OSQPData data{};
+  data.n = n_;
+  data.m = m_;
+  data.P = &P.view;
+  data.A = &A.view;
+  data.q = q.data();
+  data.l = l.data();
+  data.u = u.data();
+
+  OSQPSettings s{};
+  osqp_set_default_settings(&s);
+  s.verbose = 0;
+  s.eps_abs = settings.eps_abs;
+  s.eps_rel = settings.eps_rel;
+  s.max_iter = settings.max_iter;
+  s.polish = settings.polish ? 1 : 0;
+  s.warm_start = settings.warm_start ? 1 : 0;
+  s.rho = settings.rho;
+  s.adaptive_rho = settings.adaptive_rho_interval > 0 ? 1 : 0;
+  s.adaptive_rho_interval = settings.adaptive_rho_interval;
+  s.check_termination = settings.check_termination;
+  work_ = new Workspace;
+  const c_int flag = osqp_setup(&work_->osqp, &data, &s);
+  if (flag != 0 || work_->osqp == nullptr) {
+    release();
+    throw std::runtime_error("OsqpQp: osqp_setup failed with error code " + std::to_string(flag));
+  }
+}
+
+OsqpQp::~OsqpQp() { release(); }
+
+void OsqpQp::release() {
+  if (work_ != nullptr && work_->osqp != nullptr) osqp_cleanup(work_->osqp);
+  delete work_;
+  work_ = nullptr;
+}
+
+OsqpQp::OsqpQp(OsqpQp&& other) noexcept
+    : n_(other.n_), m_(other.m_), work_(std::exchange(other.work_, nullptr)), solved_(other.solved_),
+      update_error_(other.update_error_), P_values_(std::move(other.P_values_)), warm_x_(std::move(other.warm_x_)),
+      warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
+
+OsqpQp& OsqpQp::operator=(OsqpQp&& other) noexcept {
+  if (this != &other) {
+    release();
+    n_ = other.n_;
+    m_ = other.m_;
+    work_ = std::exchange(other.work_, nullptr);
+    solved_ = other.solved_;
+    update_error_ = other.update_error_;
+    P_values_ = std::move(other.P_values_);
+    warm_x_ = std::move(other.warm_x_);
+    warm_y_ = std::move(other.warm_y_);
+    has_warm_start_ = other.has_warm_start_;
+  }
+  return *this;
+}
+
+void OsqpQp::warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& y) {
+  if (x.size() != n_ || y.size() != m_) {
+    throw std::invalid_argument("OsqpQp.warm_start: expected x of size " + std::to_string(n_) + " and y of size " +
+                                std::to_string(m_) + ", got " + std::to_string(x.size()) + " and " +
+                                std::to_string(y.size()));
+  }
+  warm_x_ = x;
+  warm_y_ = y;
+  has_warm_start_ = true;
+}
+
+bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
+                   const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+  std::size_t k = 0;
+  for (int j = 0; j < n_; ++j) {
+    for (int i = 0; i <= j; ++i) P_values_[k++] = P(i, j);
+  }
+  update_error_ = 0;
+  update_error_ |= static_cast<int>(osqp_update_P(work_->osqp, P_values_.data(), OSQP_NULL, 0));
+  update_error_ |= static_cast<int>(osqp_update_lin_cost(work_->osqp, q.data()));
+  update_error_ |= static_cast<int>(osqp_update_bounds(work_->osqp, l.data(), u.data()));
+  if (update_error_ != 0) {
+    solved_ = false;
+    return false;
+  }
+  if (has_warm_start_) osqp_warm_start(work_->osqp, warm_x_.data(), warm_y_.data());
+  has_warm_start_ = false;
+  osqp_solve(work_->osqp);
+  solved_ = work_->osqp->info->status_val == OSQP_SOLVED && solution().allFinite();
+  return solved_;
+}
+
+int OsqpQp::status() const {
+  if (update_error_ != 0) return OSQP_NON_CVX;
+  return static_cast<int>(work_->osqp->info->status_val);
+}
+
+const char* OsqpQp::status_text() const {
+  if (update_error_ != 0) return "update rejected (bounds or non-convex P)";
+  return work_->osqp->info->status;
+}
+
+int OsqpQp::iterations() const { return static_cast<int>(work_->osqp->info->iter); }
+
+double OsqpQp::objective() const { return work_->osqp->info->obj_val; }
+
+Eigen::Map<const Eigen::VectorXd> OsqpQp::solution() const {
+  return Eigen::Map<const Eigen::VectorXd>(work_->osqp->solution->x, n_);
+}
+
+Eigen::Map<const Eigen::VectorXd> OsqpQp::dual() const {
+  return Eigen::Map<const Eigen::VectorXd>(work_->osqp->solution->y, m_);
+}
+
+}  // namespace lbmpc

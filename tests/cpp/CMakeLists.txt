@@ -3,6 +3,11 @@ include(GoogleTest)
 
 add_executable(lbmpc_cpp_tests
   test_osqp.cpp
+  test_condenser.cpp
+  test_osqp_qp.cpp
+  test_riccati.cpp
+  test_inverse_kinematics.cpp
+  test_residual_predictor.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)

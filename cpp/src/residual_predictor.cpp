@@ -1,0 +1,78 @@
+#include "lbmpc/residual_predictor.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace lbmpc {
+
+namespace {
+[[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
+}  // namespace
+
+ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int nx, int nu, double dt, int horizon,
+                                     const std::string& nominal_fingerprint, bool allow_fingerprint_mismatch)
+    : model_(std::move(model)), nx_(nx), nu_(nu), horizon_(horizon) {
+  if (!model_) reject("no model given");
+  const ResidualModelInfo& info = model_->info();
+  if (info.n_out != nx) {
+    reject("n_out must equal the nominal model's nx = " + std::to_string(nx) + ", got " + std::to_string(info.n_out));
+  }
+  if (info.feature_set == "paper") {
+    uses_state_ = false;
+  } else if (info.feature_set == "state") {
+    uses_state_ = true;
+  } else {
+    reject("feature_set must be \"paper\" or \"state\", got \"" + info.feature_set + "\"");
+  }
+  const int expected_n_in = (uses_state_ ? 2 * nx : nx) + nu;
+  if (info.n_in != expected_n_in) {
+    reject("n_in must be " + std::to_string(expected_n_in) + " for feature_set \"" + info.feature_set +
+           "\" with nx = " + std::to_string(nx) + ", got " + std::to_string(info.n_in));
+  }
+  if (info.window < 1) reject("window must be >= 1, got " + std::to_string(info.window));
+  if (!(std::abs(info.dt - dt) <= 1e-12 * std::abs(dt))) {
+    reject("dt must equal the controller's dt = " + std::to_string(dt) + " s, got " + std::to_string(info.dt));
+  }
+  if (info.nominal_fingerprint != nominal_fingerprint && !allow_fingerprint_mismatch) {
+    reject("nominal_fingerprint \"" + info.nominal_fingerprint + "\" differs from the nominal model's \"" +
+           nominal_fingerprint + "\" (trained for other arm parameters; allow_fingerprint_mismatch=True overrides)");
+  }
+  window_ = info.window;
+  dx_column_ = uses_state_ ? nx : 0;
+  u_column_ = dx_column_ + nx;
+  features_ = Eigen::MatrixXd::Zero(window_ - 1 + horizon, info.n_in);
+}
+
+void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
+  for (int r = 0; r < features_.rows(); ++r) {
+    if (uses_state_) features_.row(r).head(nx_) = x0.transpose();
+    features_.row(r).segment(dx_column_, nx_).setZero();
+    features_.row(r).segment(u_column_, nu_) = u_prev.transpose();
+  }
+}
+
+void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                     const Eigen::Ref<const Eigen::VectorXd>& dx, bool shift_history) {
+  const int current = window_ - 1;
+  if (shift_history) {
+    for (int r = 0; r < current; ++r) features_.row(r) = features_.row(r + 1);
+  }
+  if (uses_state_) features_.row(current).head(nx_) = x.transpose();
+  features_.row(current).segment(dx_column_, nx_) = dx.transpose();
+}
+
+void ResidualPredictor::predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x,
+                                      const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next) {
+  const int row = window_ - 1 + l;
+  if (l > 0 && uses_state_) features_.row(row).head(nx_) = x.transpose();
+  features_.row(row).segment(u_column_, nu_) = u.transpose();
+  model_->predict_into(features_.middleRows(l, window_), dx_next);
+  if (l + 1 < horizon_) features_.row(row + 1).segment(dx_column_, nx_) = dx_next.transpose();
+}
+
+void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {
+  features_.row(window_ - 1).segment(u_column_, nu_) = u_applied.transpose();
+}
+
+}  // namespace lbmpc

@@ -1,0 +1,132 @@
+// The autoregressive residual predictor: which rows each window holds, and the fit checks of the model.
+#include <gtest/gtest.h>
+
+#include <memory>
+#include <vector>
+
+#include "lbmpc/residual_predictor.hpp"
+
+namespace {
+
+using lbmpc::ResidualModel;
+using lbmpc::ResidualModelInfo;
+using lbmpc::ResidualPredictor;
+
+/// Records every window it sees; predicts dx = (sum of the window's last row) * ones.
+class RecordingModel : public ResidualModel {
+ public:
+  explicit RecordingModel(ResidualModelInfo info, std::vector<Eigen::MatrixXd>* seen) : info_(std::move(info)), seen_(seen) {}
+  const ResidualModelInfo& info() const override { return info_; }
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
+    seen_->push_back(window);
+    out.setConstant(window.row(window.rows() - 1).sum());
+  }
+
+ private:
+  ResidualModelInfo info_;
+  std::vector<Eigen::MatrixXd>* seen_;
+};
+
+ResidualModelInfo info_for(const std::string& features, int nx, int nu, int window) {
+  ResidualModelInfo info;
+  info.feature_set = features;
+  info.window = window;
+  info.n_in = (features == "state" ? 2 * nx : nx) + nu;
+  info.n_out = nx;
+  info.dt = 0.01;
+  info.nominal_fingerprint = "abc";
+  return info;
+}
+
+TEST(ResidualPredictor, WindowsHoldHistoryThenPredictions) {
+  const int nx = 3, nu = 2, H = 4, p = 3;
+  std::vector<Eigen::MatrixXd> seen;
+  ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen), nx, nu, 0.01, H,
+                              "abc", false);
+  const Eigen::Vector3d x0(1.0, 2.0, 3.0);
+  const Eigen::Vector2d u_prev(0.5, -0.5);
+  predictor.reset(x0, u_prev);
+
+  // Sample 0: measured x, dx; stages predict autoregressively.
+  const Eigen::Vector3d x(1.1, 2.1, 3.1), dx(0.01, 0.02, 0.03);
+  predictor.begin_sample(x, dx, false);
+  Eigen::VectorXd out(nx);
+  std::vector<Eigen::VectorXd> predictions;
+  for (int l = 0; l < H; ++l) {
+    const Eigen::Vector3d x_l = x + Eigen::Vector3d::Constant(l);
+    const Eigen::Vector2d u_l(l, -l);
+    predictor.predict_stage(l, x_l, u_l, out);
+    predictions.push_back(out);
+  }
+  ASSERT_EQ(seen.size(), static_cast<std::size_t>(H));
+  // Window 0: two rest rows [x0, 0, u_prev], then [x, dx, u_0].
+  Eigen::RowVectorXd rest(2 * nx + nu), now(2 * nx + nu);
+  rest << x0.transpose(), Eigen::RowVector3d::Zero(), u_prev.transpose();
+  now << x.transpose(), dx.transpose(), 0.0, 0.0;
+  EXPECT_EQ(seen[0].row(0), rest);
+  EXPECT_EQ(seen[0].row(1), rest);
+  EXPECT_EQ(seen[0].row(2), now);
+  // Window 2 ends with the row of stage 2: predicted x, the prediction of stage 1 as dx, u_2.
+  Eigen::RowVectorXd stage2(2 * nx + nu);
+  stage2 << (x + Eigen::Vector3d::Constant(2)).transpose(), predictions[1].transpose(), 2.0, -2.0;
+  EXPECT_EQ(seen[2].row(2), stage2);
+  EXPECT_EQ(seen[2].row(1).segment(nx, nx), predictions[0].transpose());
+
+  // Commit the applied input; the next sample's history ends with the completed row of sample 0.
+  const Eigen::Vector2d applied(0.7, -0.2);
+  predictor.commit(applied);
+  const Eigen::Vector3d x1(1.2, 2.2, 3.2), dx1(-0.01, 0.0, 0.01);
+  predictor.begin_sample(x1, dx1, true);
+  predictor.predict_stage(0, x1, Eigen::Vector2d(0.0, 0.0), out);
+  Eigen::RowVectorXd completed(2 * nx + nu);
+  completed << x.transpose(), dx.transpose(), applied.transpose();
+  EXPECT_EQ(seen.back().row(0), rest);
+  EXPECT_EQ(seen.back().row(1), completed);
+  EXPECT_EQ(seen.back().row(2).head(2 * nx), (Eigen::RowVectorXd(2 * nx) << x1.transpose(), dx1.transpose()).finished());
+}
+
+TEST(ResidualPredictor, PaperFeaturesAreResidualAndInput) {
+  const int nx = 2, nu = 2, H = 2, p = 1;
+  std::vector<Eigen::MatrixXd> seen;
+  ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen), nx, nu, 0.01, H,
+                              "abc", false);
+  predictor.reset(Eigen::Vector2d(5.0, 5.0), Eigen::Vector2d(1.0, 2.0));
+  predictor.begin_sample(Eigen::Vector2d(9.0, 9.0), Eigen::Vector2d(0.1, 0.2), false);
+  Eigen::VectorXd out(nx);
+  predictor.predict_stage(0, Eigen::Vector2d(9.0, 9.0), Eigen::Vector2d(3.0, 4.0), out);
+  EXPECT_EQ(seen[0], (Eigen::MatrixXd(1, 4) << 0.1, 0.2, 3.0, 4.0).finished());
+  EXPECT_DOUBLE_EQ(out(0), 7.3);
+}
+
+TEST(ResidualPredictor, RejectsModelsThatDoNotFit) {
+  const int nx = 8, nu = 2, H = 5;
+  std::vector<Eigen::MatrixXd> seen;
+  auto make = [&](ResidualModelInfo info) { return std::make_unique<RecordingModel>(std::move(info), &seen); };
+  auto good = info_for("paper", nx, nu, 5);
+  auto expect_message = [&](ResidualModelInfo info, bool allow, const std::string& fragment) {
+    try {
+      ResidualPredictor(make(std::move(info)), nx, nu, 0.01, H, "abc", allow);
+      ADD_FAILURE() << "expected std::invalid_argument containing " << fragment;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  auto bad = good;
+  bad.n_out = 6;
+  expect_message(bad, true, "n_out");
+  bad = good;
+  bad.feature_set = "other";
+  expect_message(bad, true, "feature_set");
+  bad = good;
+  bad.n_in = 18;
+  expect_message(bad, true, "n_in");
+  bad = good;
+  bad.dt = 0.02;
+  expect_message(bad, true, "dt");
+  bad = good;
+  bad.nominal_fingerprint = "def";
+  expect_message(bad, false, "fingerprint");
+  EXPECT_NO_THROW(ResidualPredictor(make(bad), nx, nu, 0.01, H, "abc", true));
+}
+
+}  // namespace
