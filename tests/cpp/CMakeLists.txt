@@ -3,6 +3,7 @@ include(GoogleTest)
 
 add_executable(lbmpc_cpp_tests
   test_osqp.cpp
+  test_arm.cpp
   test_condenser.cpp
   test_osqp_qp.cpp
   test_riccati.cpp
