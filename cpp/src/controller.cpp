@@ -145,9 +145,10 @@ void Controller::build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, con
   const int nq = arm_.nq();
   Eigen::Vector2d near = x.head(2);
   for (int l = 0; l < horizon_; ++l) {
-    const Eigen::Vector2d tip = ref.row(l).transpose();
-    reference_angles_.col(l) = rigid_inverse_kinematics(L1, L2, tip, near);
-    near = reference_angles_.col(l);
+    const Eigen::Vector2d tip(ref(l, 0), ref(l, 1));
+    near = rigid_inverse_kinematics(L1, L2, tip, near);
+    reference_angles_(0, l) = near(0);  // element-wise: GCC 12 -Warray-bounds false positive on a vector copy
+    reference_angles_(1, l) = near(1);
   }
   cost_.tip_ref = ref.transpose();
   cost_.state_ref.setZero();

@@ -9,8 +9,22 @@ add_executable(lbmpc_cpp_tests
   test_riccati.cpp
   test_inverse_kinematics.cpp
   test_residual_predictor.cpp
+  test_controller.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)
 target_compile_definitions(lbmpc_cpp_tests PRIVATE LBMPC_TEST_DATA_DIR="${CMAKE_CURRENT_BINARY_DIR}/data")
 gtest_discover_tests(lbmpc_cpp_tests DISCOVERY_MODE PRE_TEST)
+
+# Allocation tests: the core sources compiled a second time with Eigen's runtime malloc guard force-included.
+get_target_property(lbmpc_core_sources lbmpc_core SOURCES)
+list(TRANSFORM lbmpc_core_sources PREPEND "${PROJECT_SOURCE_DIR}/")
+set(lbmpc_malloc_guard "SHELL:-include ${CMAKE_CURRENT_SOURCE_DIR}/eigen_malloc_guard.hpp")
+add_library(lbmpc_core_malloc_guard STATIC ${lbmpc_core_sources})
+target_include_directories(lbmpc_core_malloc_guard PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")
+target_link_libraries(lbmpc_core_malloc_guard PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json osqp::osqp)
+target_compile_options(lbmpc_core_malloc_guard PUBLIC ${lbmpc_malloc_guard})
+add_executable(lbmpc_no_alloc_tests test_no_alloc.cpp)
+target_link_libraries(lbmpc_no_alloc_tests PRIVATE lbmpc_core_malloc_guard osqp::osqp GTest::gtest_main)
+target_compile_options(lbmpc_no_alloc_tests PRIVATE -Wall -Wextra)
+gtest_discover_tests(lbmpc_no_alloc_tests DISCOVERY_MODE PRE_TEST)

@@ -1,0 +1,178 @@
+// The controller on the nominal arm: first-order agreement of the condensed model with the nonlinear rollout,
+// exact bounds in a saturating closed loop, the fallback on solver failure, bad input.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "lbmpc/arm.hpp"
+#include "lbmpc/condenser.hpp"
+#include "lbmpc/controller.hpp"
+
+namespace {
+
+using lbmpc::ArmParams;
+using lbmpc::ArmWorkspace;
+using lbmpc::Controller;
+using lbmpc::FlexibleArm;
+using lbmpc::MpcSettings;
+
+// Linearized prediction along the inputs `u_guess` (nu x H) from x0.
+void linearize_along(const FlexibleArm& arm, const Eigen::VectorXd& x0, const Eigen::MatrixXd& u_guess, double dt,
+                     lbmpc::LinearizedPrediction& lin) {
+  ArmWorkspace ws(arm);
+  lin.states.col(0) = x0;
+  lin.u_guess = u_guess;
+  lin.u_prev = u_guess.col(0);
+  for (int l = 0; l < lin.horizon; ++l) {
+    arm.linearize_into(lin.states.col(l), u_guess.col(l), dt, 1, lin.states.col(l + 1), lin.A_block(l), lin.B_block(l),
+                       ws);
+    arm.tip_position_into(lin.states.col(l + 1), lin.tip.col(l));
+    arm.tip_jacobian_into(lin.states.col(l + 1), lin.tip_jacobian_block(l));
+  }
+}
+
+TEST(ControllerModel, CondensedPredictionAgreesWithNonlinearRolloutToFirstOrder) {
+  const FlexibleArm arm{ArmParams{}};
+  const int H = 15, nu = 2;
+  const double dt = 0.01;
+  Eigen::VectorXd x0 = Eigen::VectorXd::Zero(arm.nx());
+  x0(0) = 0.3;
+  x0(1) = 0.4;
+  x0(2) = 0.02;
+  x0(arm.nq()) = 0.5;
+  x0(arm.nq() + 1) = -0.8;
+  Eigen::MatrixXd u_guess(nu, H);
+  for (int l = 0; l < H; ++l) u_guess.col(l) << 5.0 + 0.3 * l, -3.0 + 0.2 * l;
+  lbmpc::LinearizedPrediction lin(arm.nx(), nu, H);
+  linearize_along(arm, x0, u_guess, dt, lin);
+  lbmpc::Condenser condenser(arm.nx(), nu, H);
+  condenser.condense(lin, lbmpc::CondenserCost(arm.nx(), nu, H));
+
+  // dU = increments of u_guess from u_prev, plus eps * direction.
+  Eigen::VectorXd base(nu * H), direction(nu * H);
+  base.head(nu) = u_guess.col(0) - lin.u_prev;
+  for (int l = 1; l < H; ++l) base.segment(l * nu, nu) = u_guess.col(l) - u_guess.col(l - 1);
+  for (int i = 0; i < nu * H; ++i) direction(i) = std::sin(1.7 * i + 0.3);
+  double previous_error = 0.0;
+  for (double eps : {4.0, 2.0, 1.0, 0.5}) {
+    const Eigen::VectorXd dU = base + eps * direction;
+    Eigen::MatrixXd states(arm.nx(), H), tips(2, H), u(nu, H);
+    condenser.predict(lin, dU, states, tips);
+    condenser.inputs(lin.u_prev, dU, u);
+    Eigen::VectorXd x = x0;
+    double error = 0.0;
+    for (int l = 0; l < H; ++l) {
+      x = arm.step(x, u.col(l), dt);
+      error = std::max(error, (arm.tip_position(x) - tips.col(l)).norm());
+    }
+    if (previous_error > 0.0) {
+      const double ratio = error / previous_error;
+      EXPECT_GT(ratio, 0.15) << "eps " << eps;
+      EXPECT_LT(ratio, 0.35) << "eps " << eps << ": second-order error must shrink about 4x per halving";
+    }
+    previous_error = error;
+  }
+  EXPECT_GT(previous_error, 0.0);
+}
+
+// A reference far faster than the arm can follow: the tip told to jump 0.3 m and swing back.
+Eigen::MatrixXd aggressive_window(int k, int H) {
+  Eigen::MatrixXd ref(H, 2);
+  for (int l = 0; l < H; ++l) {
+    const double t = 0.01 * (k + l + 1);
+    const double angle = 0.6 * std::sin(2.0 * t);
+    ref.row(l) << 1.8 * std::cos(angle), 1.8 * std::sin(angle);
+  }
+  return ref;
+}
+
+TEST(Controller, SaturatingClosedLoopKeepsEveryInputWithinTheExactBounds) {
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.u_max << 20.0, 8.0;
+  settings.du_max << 1.0, 0.4;
+  Controller controller(arm, settings);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
+  Eigen::Vector2d u_prev(0.0, 0.0);
+  controller.reset(x, u_prev);
+  int saturated_u = 0, saturated_du = 0;
+  // OSQP's primal tolerance: eps_abs + eps_rel * max |A x|, and |A x| <= 2 u_max on the cumulative rows.
+  const double tolerance = settings.osqp.eps_abs + settings.osqp.eps_rel * 2.0 * settings.u_max.maxCoeff();
+  for (int k = 0; k < 400; ++k) {
+    const Eigen::Vector2d u = controller.step(x, aggressive_window(k, settings.horizon));
+    for (int j = 0; j < 2; ++j) {
+      EXPECT_LE(std::abs(u(j)), settings.u_max(j) + 1e-9) << "k " << k;
+      EXPECT_LE(std::abs(u(j) - u_prev(j)), settings.du_max(j) + 1e-9) << "k " << k;
+      saturated_u += std::abs(u(j)) > settings.u_max(j) - 1e-6;
+      saturated_du += std::abs(u(j) - u_prev(j)) > settings.du_max(j) - 1e-6;
+    }
+    const Eigen::MatrixXd& plan = controller.info().planned_u;
+    if (controller.info().solved) {
+      Eigen::Vector2d previous = u_prev;
+      for (int l = 0; l < settings.horizon; ++l) {
+        for (int j = 0; j < 2; ++j) {
+          EXPECT_LE(std::abs(plan(l, j)), settings.u_max(j) + tolerance);
+          EXPECT_LE(std::abs(plan(l, j) - previous(j)), settings.du_max(j) + tolerance);
+        }
+        previous = plan.row(l).transpose();
+      }
+    }
+    u_prev = u;
+    x = arm.step(x, u, settings.dt);
+  }
+  EXPECT_GT(saturated_u, 0) << "the reference must drive the inputs into the u bound";
+  EXPECT_GT(saturated_du, 0) << "the reference must drive the increments into the du bound";
+}
+
+TEST(Controller, SolverFailureAppliesTheShiftedPlanWithinBounds) {
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.osqp.max_iter = 1;
+  settings.osqp.check_termination = 1;
+  Controller controller(arm, settings);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
+  Eigen::Vector2d u_prev(19.8, -19.9);
+  controller.reset(x, u_prev);
+  for (int k = 0; k < 20; ++k) {
+    const Eigen::Vector2d u = controller.step(x, aggressive_window(k, settings.horizon));
+    EXPECT_TRUE(controller.info().fallback);
+    EXPECT_FALSE(controller.info().solved);
+    EXPECT_STREQ(controller.info().solver_status_text, "maximum iterations reached");
+    EXPECT_LE((u - u_prev).cwiseAbs().maxCoeff(), 1.0 + 1e-9);
+    EXPECT_LE(u.cwiseAbs().maxCoeff(), 20.0 + 1e-9);
+    // The shifted plan of "hold u_prev" holds u_prev.
+    EXPECT_LE((u - u_prev).cwiseAbs().maxCoeff(), 1e-12);
+    u_prev = u;
+    x = arm.step(x, u, settings.dt);
+  }
+}
+
+TEST(Controller, RejectsBadInput) {
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings bad;
+  bad.horizon = 0;
+  EXPECT_THROW(Controller(arm, bad), std::invalid_argument);
+  bad = MpcSettings{};
+  bad.u_max(1) = 0.0;
+  EXPECT_THROW(Controller(arm, bad), std::invalid_argument);
+  bad = MpcSettings{};
+  bad.du_max(0) = -1.0;
+  EXPECT_THROW(Controller(arm, bad), std::invalid_argument);
+
+  MpcSettings settings;
+  Controller controller(arm, settings);
+  const Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
+  EXPECT_THROW(controller.step(x, Eigen::MatrixXd::Zero(settings.horizon, 2)), std::logic_error);
+  EXPECT_THROW(controller.reset(x, Eigen::Vector2d(20.5, 0.0)), std::invalid_argument);
+  EXPECT_THROW(controller.reset(Eigen::VectorXd::Zero(3), Eigen::Vector2d::Zero()), std::invalid_argument);
+  controller.reset(x, Eigen::Vector2d::Zero());
+  Eigen::MatrixXd ref = Eigen::MatrixXd::Constant(settings.horizon, 2, 1.0);
+  EXPECT_THROW(controller.step(x, Eigen::MatrixXd::Zero(settings.horizon - 1, 2)), std::invalid_argument);
+  ref(3, 1) = NAN;
+  EXPECT_THROW(controller.step(x, ref), std::invalid_argument);
+  Eigen::VectorXd x_bad = x;
+  x_bad(2) = INFINITY;
+  EXPECT_THROW(controller.step(x_bad, Eigen::MatrixXd::Constant(settings.horizon, 2, 1.0)), std::invalid_argument);
+}
+
+}  // namespace

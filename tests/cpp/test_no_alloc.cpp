@@ -1,0 +1,165 @@
+// Controller::step must not allocate. Two independent detectors: Eigen's runtime malloc guard (this executable
+// and its copy of the core are built with EIGEN_RUNTIME_NO_MALLOC, see eigen_malloc_guard.hpp), and a counting
+// malloc/calloc/realloc/aligned_alloc that sees every heap allocation, OSQP's C code included (not under ASan,
+// which owns malloc).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+#include <vector>
+
+#include "lbmpc/arm.hpp"
+#include "lbmpc/controller.hpp"
+
+namespace {
+std::atomic<long> eigen_assertion_failures{0};
+std::atomic<long> heap_allocations{0};
+std::atomic<bool> counting{false};
+}  // namespace
+
+void lbmpc_eigen_assertion_failed(const char* /*condition*/) { ++eigen_assertion_failures; }
+
+#if !defined(__SANITIZE_ADDRESS__)
+#define LBMPC_COUNTS_MALLOC 1
+extern "C" {
+void* __libc_malloc(std::size_t size);
+void* __libc_calloc(std::size_t count, std::size_t size);
+void* __libc_realloc(void* pointer, std::size_t size);
+void* __libc_memalign(std::size_t alignment, std::size_t size);
+void __libc_free(void* pointer);
+
+void* malloc(std::size_t size) {
+  if (counting) ++heap_allocations;
+  return __libc_malloc(size);
+}
+void* calloc(std::size_t count, std::size_t size) {
+  if (counting) ++heap_allocations;
+  return __libc_calloc(count, size);
+}
+void* realloc(void* pointer, std::size_t size) {
+  if (counting) ++heap_allocations;
+  return __libc_realloc(pointer, size);
+}
+void* aligned_alloc(std::size_t alignment, std::size_t size) {
+  if (counting) ++heap_allocations;
+  return __libc_memalign(alignment, size);
+}
+int posix_memalign(void** pointer, std::size_t alignment, std::size_t size) {
+  if (counting) ++heap_allocations;
+  *pointer = __libc_memalign(alignment, size);
+  return *pointer ? 0 : 12;  // ENOMEM
+}
+void free(void* pointer) { __libc_free(pointer); }
+}
+#else
+#define LBMPC_COUNTS_MALLOC 0
+#endif
+
+namespace {
+
+/// Starts both detectors; the destructor-free stop() returns what they saw.
+struct AllocationWatch {
+  long eigen_before = 0, heap_before = 0;
+  void start() {
+    eigen_before = eigen_assertion_failures;
+    heap_before = heap_allocations;
+    Eigen::internal::set_is_malloc_allowed(false);
+    counting = true;
+  }
+  void stop(long& eigen, long& heap) {
+    counting = false;
+    Eigen::internal::set_is_malloc_allowed(true);
+    eigen = eigen_assertion_failures - eigen_before;
+    heap = heap_allocations - heap_before;
+  }
+};
+
+/// A residual model that does not allocate: dx = 1e-4 * (sum of the last window row) on every entry.
+class SumModel : public lbmpc::ResidualModel {
+ public:
+  SumModel(int nx, int nu) {
+    info_.feature_set = "paper";
+    info_.window = 5;
+    info_.n_in = nx + nu;
+    info_.n_out = nx;
+    info_.dt = 0.01;
+    info_.nominal_fingerprint = lbmpc::ArmParams{}.fingerprint();
+  }
+  const lbmpc::ResidualModelInfo& info() const override { return info_; }
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
+    out.setConstant(1e-4 * window.row(window.rows() - 1).sum());
+  }
+
+ private:
+  lbmpc::ResidualModelInfo info_;
+};
+
+void run_closed_loop_without_allocation(lbmpc::Controller& controller, int steps) {
+  const lbmpc::FlexibleArm& arm = controller.nominal();
+  lbmpc::ArmWorkspace plant_ws(arm);
+  const int H = controller.settings().horizon;
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx()), x_next = x;
+  Eigen::MatrixXd ref(H, 2);
+  Eigen::Vector2d u;
+  controller.reset(x, Eigen::Vector2d::Zero());
+  AllocationWatch watch;
+  long eigen = 0, heap = 0;
+  watch.start();
+  for (int k = 0; k < steps; ++k) {
+    for (int l = 0; l < H; ++l) {
+      const double angle = 0.4 * std::sin(0.01 * (k + l + 1));
+      ref(l, 0) = 1.9 * std::cos(angle);
+      ref(l, 1) = 1.9 * std::sin(angle);
+    }
+    u = controller.step(x, ref);
+    arm.step_into(x, u, 0.01, 1, x_next, plant_ws);
+    x.swap(x_next);
+  }
+  watch.stop(eigen, heap);
+  EXPECT_EQ(eigen, 0) << "Eigen heap allocations inside Controller::step";
+  EXPECT_EQ(heap, 0) << "heap allocations inside Controller::step";
+  EXPECT_TRUE(x.allFinite());
+}
+
+TEST(NoAllocation, DetectorsSeeAnAllocation) {
+  AllocationWatch watch;
+  long eigen = 0, heap = 0;
+  watch.start();
+  {
+    Eigen::VectorXd v(64);
+    v.setZero();
+  }
+  watch.stop(eigen, heap);
+  EXPECT_GT(eigen, 0);
+  if (LBMPC_COUNTS_MALLOC) {
+    EXPECT_GT(heap, 0);
+  }
+}
+
+TEST(NoAllocation, NominalStepDoesNotAllocate) {
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  lbmpc::MpcSettings settings;
+  lbmpc::Controller controller(arm, settings);
+  run_closed_loop_without_allocation(controller, 150);
+}
+
+TEST(NoAllocation, StepWithResidualModelAndSqpIterationsDoesNotAllocate) {
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  lbmpc::MpcSettings settings;
+  settings.horizon = 12;
+  settings.sqp_iterations = 2;
+  lbmpc::Controller controller(arm, settings, std::make_unique<SumModel>(arm.nx(), arm.nu()));
+  run_closed_loop_without_allocation(controller, 100);
+}
+
+TEST(NoAllocation, FallbackStepDoesNotAllocate) {
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  lbmpc::MpcSettings settings;
+  settings.osqp.max_iter = 1;
+  lbmpc::Controller controller(arm, settings);
+  run_closed_loop_without_allocation(controller, 30);
+}
+
+}  // namespace
