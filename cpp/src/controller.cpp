@@ -260,7 +260,7 @@ const Eigen::Vector2d& Controller::step(const Eigen::Ref<const Eigen::VectorXd>&
     // Warm start: the guess as increments from u_prev, and the previous duals shifted by one stage.
     plan_du_.head(nu_) = plan_u_.col(0) - u_prev_;
     for (int l = 1; l < horizon_; ++l) plan_du_.segment(l * nu_, nu_) = plan_u_.col(l) - plan_u_.col(l - 1);
-    qp_.warm_start(plan_du_, warm_dual_);
+    if (settings_.osqp.warm_start) qp_.warm_start(plan_du_, warm_dual_);
     const bool solved = qp_.solve(condenser_.hessian(), condenser_.gradient(), condenser_.lower(), condenser_.upper());
     info_.qp_iterations += qp_.iterations();
     info_.solver_status = qp_.status();

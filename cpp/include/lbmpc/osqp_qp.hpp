@@ -7,13 +7,13 @@ namespace lbmpc {
 
 /// Settings of the OSQP ADMM solver (OSQP 0.6 names). Tolerances are absolute/relative residual bounds.
 struct OsqpSettings {
-  double eps_abs = 1e-6;           ///< absolute tolerance, > 0
-  double eps_rel = 1e-6;           ///< relative tolerance, >= 0
+  double eps_abs = 1e-5;           ///< absolute tolerance, > 0
+  double eps_rel = 1e-5;           ///< relative tolerance, >= 0
   int max_iter = 4000;             ///< ADMM iteration limit, >= 1
   bool polish = false;             ///< solution polishing (allocates inside OSQP: off in the control loop)
   bool warm_start = true;          ///< start from the given / previous primal-dual point
   double rho = 0.1;                ///< initial ADMM step, > 0
-  int adaptive_rho_interval = 25;  ///< fixed (deterministic) interval of rho updates, >= 0 (0: no adaptation)
+  int adaptive_rho_interval = 100;  ///< fixed (deterministic) interval of rho updates, >= 0 (0: no adaptation)
   int check_termination = 5;       ///< check the residuals every this many iterations, >= 1
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
