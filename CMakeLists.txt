@@ -49,6 +49,9 @@ add_library(lbmpc_core STATIC
   cpp/src/lstm.cpp
   cpp/src/condenser.cpp
   cpp/src/osqp_qp.cpp
+  cpp/src/inverse_kinematics.cpp
+  cpp/src/riccati.cpp
+  cpp/src/residual_predictor.cpp
   cpp/src/controller.cpp
 )
 target_include_directories(lbmpc_core PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")
