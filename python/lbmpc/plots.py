@@ -76,5 +76,92 @@ def plot_residual_fit(
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=120)
+
+
+CONTROLLER_STYLE = {
+    "lbmpc": {"label": "LB-MPC", "color": "C0"},
+    "mpc": {"label": "nominal MPC", "color": "C1"},
+    "feedback": {"label": "feedback (FF + LQR)", "color": "C2"},
+}
+
+
+def plot_tracking_errors(runs_by_level: dict, path: str | Path) -> Path:
+    """Paper Fig. 6: x and y tip tracking error against time, one row per level, the three controllers."""
+    path = Path(path)
+    levels = list(runs_by_level)
+    fig, axes = plt.subplots(len(levels), 2, figsize=(11, 3.2 * len(levels)), squeeze=False, constrained_layout=True)
+    for row, level in enumerate(levels):
+        for controller, result in runs_by_level[level].items():
+            style = CONTROLLER_STYLE[controller]
+            error = 1e3 * (result.tip - result.reference)
+            for col in range(2):
+                axes[row, col].plot(result.t, error[:, col], lw=0.9, **style)
+        for col, axis_name in enumerate("xy"):
+            axes[row, col].set(
+                xlabel="time [s]", ylabel=f"tip error {axis_name} [mm]", title=f"uncertainty {level}: {axis_name} error"
+            )
+            axes[row, col].axhline(0.0, color="0.6", lw=0.6)
+    axes[0, 0].legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_torques(runs_by_level: dict, path: str | Path) -> Path:
+    """Paper Fig. 7: both joint torques against time, one row per level, the three controllers."""
+    path = Path(path)
+    levels = list(runs_by_level)
+    fig, axes = plt.subplots(len(levels), 2, figsize=(11, 3.2 * len(levels)), squeeze=False, constrained_layout=True)
+    for row, level in enumerate(levels):
+        for controller, result in runs_by_level[level].items():
+            for col in range(2):
+                axes[row, col].plot(result.t[:-1], result.u[:, col], lw=0.9, **CONTROLLER_STYLE[controller])
+        for col in range(2):
+            axes[row, col].set(xlabel="time [s]", ylabel=f"u{col + 1} [N m]", title=f"uncertainty {level}: joint {col + 1}")
+    axes[0, 0].legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_rmse_levels(results: dict, path: str | Path) -> Path:
+    """Paper Fig. 8: tip RMSE against the uncertainty level per controller (seed spread as min-max bars)."""
+    path = Path(path)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    for ax, key, title in ((axes[0], "levels", "default trajectory"), (axes[1], "heldout", "held-out trajectory")):
+        levels = sorted(results[key], key=float)
+        x = np.array([float(level) for level in levels])
+        for controller, style in CONTROLLER_STYLE.items():
+            mean = np.array([1e3 * results[key][level][controller]["rmse"] for level in levels])
+            seeds = [[1e3 * s["rmse"] for s in results[key][level][controller]["per_seed"]] for level in levels]
+            low = mean - np.array([min(s) for s in seeds])
+            high = np.array([max(s) for s in seeds]) - mean
+            ax.errorbar(x, mean, yerr=[low, high], marker="o", capsize=3, **style)
+        ax.set(xlabel="uncertainty level", ylabel="tip RMSE [mm]", title=title, yscale="log")
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_tip_paths(runs: dict, path: str | Path) -> Path:
+    """Reference and actual tip paths: one row per trajectory, one column per level."""
+    path = Path(path)
+    trajectories = list(runs)
+    levels = list(runs[trajectories[0]])
+    fig, axes = plt.subplots(
+        len(trajectories), len(levels), figsize=(5 * len(levels), 4.6 * len(trajectories)), squeeze=False,
+        constrained_layout=True,
+    )  # fmt: skip
+    for row, trajectory in enumerate(trajectories):
+        for col, level in enumerate(levels):
+            ax = axes[row, col]
+            first = next(iter(runs[trajectory][level].values()))
+            ax.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1.2, label="reference")
+            for controller, result in runs[trajectory][level].items():
+                ax.plot(result.tip[:, 0], result.tip[:, 1], lw=0.9, **CONTROLLER_STYLE[controller])
+            ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{trajectory}, uncertainty {level}", aspect="equal")
+            ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
