@@ -94,10 +94,47 @@ def _run_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="the paper's Sec. IV: LB-MPC, nominal MPC and feedback at each uncertainty level (Figs. 5-8)",
+        description="For each level and seed: build the actual plant, generate the paper's data set, train the "
+        "LSTM, run LB-MPC, nominal MPC and the feedback baseline on the actual plant with noise (default circle "
+        "and held-out lemniscate), and write results.json, the figures and report.md to --out.",
+    )
+    p.add_argument("--config", type=Path, default=None, help="TOML config (default: the paper's settings)")
+    p.add_argument("--levels", type=float, nargs="+", default=None, help="uncertainty levels in [0, 1) (0.2 0.4)")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds per level (default 1)")
+    p.add_argument("--quick", action="store_true", help="small network, 3 s runs, one level: a smoke test")
+    p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=_run_reproduce)
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from lbmpc.experiments import load_config, reproduce
+
+    if args.levels is not None:
+        for level in args.levels:
+            if not 0.0 <= level < 1.0:
+                raise ValueError(f"--levels: expected values in [0, 1), got {level}")
+    if args.seeds is not None and args.seeds < 1:
+        raise ValueError(f"--seeds: expected an integer >= 1, got {args.seeds}")
+    config = load_config(args.config, quick=args.quick, levels=args.levels, seeds=args.seeds)
+    results = reproduce(config, args.out, progress=not args.quiet)
+    for level, entry in results["levels"].items():
+        row = ", ".join(f"{name} {1e3 * entry[name]['rmse']:.1f} mm" for name in entry)
+        print(f"uncertainty {level}: tip RMSE {row}")
+    print(
+        f"wrote {args.out / 'results.json'}, {args.out / 'report.md'} and the figures in {results['wall_time_s']:.0f} s"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lbmpc", description="learning-based MPC for the flexible arm")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_demo, _add_fit):
+    for add in (_add_demo, _add_fit, _add_reproduce):
         add(sub)
     return parser
 

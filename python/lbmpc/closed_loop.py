@@ -16,20 +16,15 @@ from tqdm import tqdm
 from lbmpc.baselines import FeedbackController
 from lbmpc.metrics import tip_rmse
 from lbmpc.plant import ActualPlant
+from lbmpc.reference import horizon_window
 
-__all__ = ["ClosedLoopResult", "FeedbackPolicy", "MpcPolicy", "Policy", "reference_window", "run_closed_loop"]
+__all__ = ["ClosedLoopResult", "FeedbackPolicy", "MpcPolicy", "Policy", "run_closed_loop"]
 
 
 class Policy(Protocol):
     def reset(self, x0: np.ndarray, u_prev: np.ndarray) -> None: ...
 
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]: ...
-
-
-def reference_window(reference: np.ndarray, start: int, horizon: int) -> np.ndarray:
-    """Rows start .. start + horizon - 1 of ``reference`` (n, 2), the last row repeated past the end."""
-    index = np.minimum(np.arange(start, start + horizon), len(reference) - 1)
-    return reference[index]
 
 
 class MpcPolicy:
@@ -44,7 +39,7 @@ class MpcPolicy:
         self.controller.reset(x0, u_prev)
 
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]:
-        u = np.array(self.controller.step(x, reference_window(self.reference, k + 1, self.horizon)))
+        u = np.array(self.controller.step(x, horizon_window(self.reference, k, self.horizon)))
         info = self.controller.info
         return u, {"failed": bool(info["fallback"]) or not bool(info["solved"]), "step_us": info["time_total_us"]}
 
@@ -102,10 +97,12 @@ def run_closed_loop(
     x0: np.ndarray | None = None,
     progress: bool = False,
     label: str = "closed loop",
+    steps: int | None = None,
 ) -> ClosedLoopResult:
-    """Run ``len(reference) - 1`` samples from x0 (default: rest at the zero state) with u_{-1} = 0."""
+    """Run ``steps`` samples (default and at most ``len(reference) - 1``) from x0 (default: rest at the zero
+    state) with u_{-1} = 0. The policy sees the whole reference (it may look past the last run sample)."""
     reference = np.asarray(reference, dtype=float)
-    n = len(reference) - 1
+    n = len(reference) - 1 if steps is None else min(int(steps), len(reference) - 1)
     nx = plant.nx
     x = np.full((n + 1, nx), np.nan)
     u = np.full((n, 2), np.nan)
@@ -132,7 +129,7 @@ def run_closed_loop(
         x=x,
         u=u,
         tip=tip,
-        reference=reference,
+        reference=reference[: n + 1],
         step_us=step_us,
         failures=failures,
         diverged=diverged,

@@ -323,6 +323,10 @@ def train(
 # ---- configuration and the Fig. 5 job ---------------------------------------------------------------------------
 
 
+# Tables of a config file that belong to `lbmpc reproduce`, not to the fit (see lbmpc.experiments).
+OTHER_COMMAND_TABLES = ("mpc", "feedback", "experiment")
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Every setting of `fit`; the defaults are the paper's values (configs/paper.toml holds the same)."""
@@ -394,6 +398,8 @@ class FitConfig:
         values: dict[str, Any] = {}
         known = {f.name for f in fields(cls)}
         for table, entries in document.items():
+            if table in OTHER_COMMAND_TABLES:
+                continue
             if table not in ("plant", "data", "model", "training") or not isinstance(entries, dict):
                 raise ValueError(f"{path}: unknown table [{table}] (expected plant, data, model, training)")
             for key, value in entries.items():

@@ -76,6 +76,8 @@ def plot_residual_fit(
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 CONTROLLER_STYLE = {
@@ -117,7 +119,9 @@ def plot_torques(runs_by_level: dict, path: str | Path) -> Path:
             for col in range(2):
                 axes[row, col].plot(result.t[:-1], result.u[:, col], lw=0.9, **CONTROLLER_STYLE[controller])
         for col in range(2):
-            axes[row, col].set(xlabel="time [s]", ylabel=f"u{col + 1} [N m]", title=f"uncertainty {level}: joint {col + 1}")
+            axes[row, col].set(
+                xlabel="time [s]", ylabel=f"u{col + 1} [N m]", title=f"uncertainty {level}: joint {col + 1}"
+            )
     axes[0, 0].legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -160,7 +164,8 @@ def plot_tip_paths(runs: dict, path: str | Path) -> Path:
             ax.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1.2, label="reference")
             for controller, result in runs[trajectory][level].items():
                 ax.plot(result.tip[:, 0], result.tip[:, 1], lw=0.9, **CONTROLLER_STYLE[controller])
-            ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{trajectory}, uncertainty {level}", aspect="equal")
+            ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{trajectory}, uncertainty {level}")
+            ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)

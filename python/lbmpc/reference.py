@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["circle_reference", "horizon_window", "quintic_time_scaling"]
+__all__ = ["circle_reference", "horizon_window", "lemniscate_reference", "quintic_time_scaling"]
 
 
 def quintic_time_scaling(tau: np.ndarray) -> np.ndarray:
@@ -53,3 +53,40 @@ def horizon_window(reference: np.ndarray, k: int, horizon: int) -> np.ndarray:
         raise ValueError(f"horizon >= 1 and k >= 0 expected, got horizon={horizon}, k={k}")
     index = np.minimum(np.arange(k + 1, k + 1 + horizon), len(reference) - 1)
     return reference[index]
+
+
+def lemniscate_reference(
+    duration: float = 20.0,
+    dt: float = 0.01,
+    depth: float = 0.25,
+    width: float = 0.12,
+    L1: float = 0.3,
+    L2: float = 1.7,
+) -> np.ndarray:
+    """The held-out trajectory (never used to tune anything): a figure eight from the zero-state tip position.
+
+    p(s) = (L1 + L2 - depth (1 - cos s) / 2, width sin(2 s) / 2), s = 2 pi quintic(t / duration): it starts and
+    ends at rest at (L1 + L2, 0), reaches depth metres inward at s = pi, spans width metres sideways and crosses
+    itself at (L1 + L2 - depth / 2, 0). Near the start |p|^2 = (L1 + L2)^2 - ((L1 + L2) depth / 2 - width^2) s^2 + ...,
+    so it stays inside the outer edge only for width^2 < (L1 + L2) depth / 2; that and the inner edge are checked.
+    The defaults ask of the rigid inverse dynamics a peak torque of about 11.5 N m on joint 1 (the default circle:
+    9.3 N m), so that both tasks fit the 20 N m bound with similar margins.
+    """
+    for name, value in (("duration", duration), ("dt", dt), ("depth", depth), ("width", width), ("L1", L1), ("L2", L2)):
+        if not np.isfinite(value) or value <= 0.0:
+            raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+    outer, inner = L1 + L2, abs(L2 - L1)
+    if width**2 >= outer * depth / 2.0:
+        raise ValueError(
+            f"width: expected width^2 < (L1 + L2) depth / 2 = {outer * depth / 2:.4f} m^2 (else the figure eight leaves"
+            f" the reachable annulus at its start), got width = {width}"
+        )
+    steps = round(duration / dt)
+    if steps < 1:
+        raise ValueError(f"duration: expected at least one sample of dt = {dt}, got {duration}")
+    s = 2.0 * np.pi * quintic_time_scaling(np.arange(steps + 1) * dt / duration)
+    path = np.column_stack([outer - 0.5 * depth * (1.0 - np.cos(s)), 0.5 * width * np.sin(2.0 * s)])
+    radius = np.linalg.norm(path, axis=1)
+    if np.any(radius > outer + 1e-12) or np.any(radius < inner):
+        raise ValueError(f"depth, width: the figure eight leaves the annulus [{inner}, {outer}] m")
+    return path

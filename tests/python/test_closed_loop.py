@@ -1,14 +1,8 @@
 import numpy as np
 
 import lbmpc
-from lbmpc.closed_loop import reference_window, run_closed_loop
+from lbmpc.closed_loop import run_closed_loop
 from lbmpc.plant import ActualPlant
-
-
-def test_reference_window_pads_with_the_last_row():
-    reference = np.arange(10.0).reshape(5, 2)
-    np.testing.assert_array_equal(reference_window(reference, 1, 2), reference[1:3])
-    np.testing.assert_array_equal(reference_window(reference, 4, 3), reference[[4, 4, 4]])
 
 
 class ConstantTorque:

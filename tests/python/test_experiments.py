@@ -1,0 +1,119 @@
+"""lbmpc reproduce: the paper's Sec. IV pipeline, its outputs, its reproducibility and its CLI errors."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lbmpc.cli import main as cli_main
+from lbmpc.experiments import CONTROLLERS, load_config, reproduce, strip_timings
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+CONTROLLER_FIELDS = {
+    "rmse",
+    "rmse_x",
+    "rmse_y",
+    "max_err",
+    "max_abs_u",
+    "max_abs_du",
+    "step_us_mean",
+    "step_us_p99",
+    "qp_failures",
+    "per_seed",
+}
+FIGURES = ["fig5_residuals.png", "fig6_tracking_error.png", "fig7_torques.png", "fig8_rmse.png", "tip_paths.png"]
+
+
+def tiny_config(seeds=1):
+    """Smaller than --quick: a 10 s data set and 0.5 s closed loops, so that the pipeline can run twice."""
+    config = load_config(None, quick=True, seeds=seeds)
+    return replace(
+        config,
+        fit=replace(config.fit, duration=10.0, hidden=8),
+        experiment=replace(config.experiment, run_time=0.5),
+    )
+
+
+def test_reproduce_quick_writes_every_field_and_valid_figures(tmp_path, capsys):
+    assert cli_main(["reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["config"]) == {"fit", "mpc", "feedback", "experiment"}
+    for key in ("levels", "heldout"):
+        assert list(results[key]) == ["0.2"]
+        for controller in CONTROLLERS:
+            entry = results[key]["0.2"][controller]
+            assert CONTROLLER_FIELDS <= set(entry), (key, controller)
+            assert len(entry["per_seed"]) == 1
+            assert np.isfinite(entry["rmse"])
+            assert entry["max_abs_u"] <= 20.0 + 1e-9
+            assert entry["max_abs_du"] <= 1.0 + 1e-9
+    for figure in FIGURES:
+        assert (tmp_path / figure).read_bytes()[:8] == PNG_SIGNATURE, figure
+    report = (tmp_path / "report.md").read_text()
+    assert results["git_revision"] in report
+    assert "| 0.2 | LB-MPC |" in report
+    assert "results.json" in capsys.readouterr().out
+
+
+def test_same_seed_gives_identical_results_and_other_seeds_differ(tmp_path):
+    first = reproduce(tiny_config(seeds=2), tmp_path / "a", progress=False)
+    second = reproduce(tiny_config(seeds=2), tmp_path / "b", progress=False)
+    assert strip_timings(first) == strip_timings(second)
+    runs = first["levels"]["0.2"]["feedback"]["per_seed"]
+    assert runs[0]["rmse"] != runs[1]["rmse"]  # another perturbation and another noise sequence
+    assert first["fit"]["0.2"][0]["test_loss"] != first["fit"]["0.2"][1]["test_loss"]
+
+
+def write(tmp_path, text):
+    path = tmp_path / "config.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--levels", "-0.1"], "--levels"),
+        (["--levels", "1.0"], "--levels"),
+        (["--seeds", "0"], "--seeds"),
+        (["--config", "/no/such/file.toml"], "no such file"),
+    ],
+)
+def test_bad_cli_input_exits_2_with_a_message_and_no_traceback(arguments, message, capsys):
+    assert cli_main(["reproduce", "--quiet", *arguments]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[mpc\nhorizon = 3", "invalid TOML"),
+        ("[nonsense]\nx = 1", "unknown table"),
+        ("[mpc]\nno_such_weight = 1.0", "no_such_weight"),
+        ("[mpc]\nhorizon = 0", "horizon"),
+        ("[experiment]\nlevels = [1.5]", "levels"),
+        ("[feedback]\nq_tip = -1.0", "q_tip"),
+        ("[training]\nepochs = 0", "epochs"),
+    ],
+)
+def test_bad_config_files_exit_2_with_a_message(tmp_path, text, message, capsys):
+    assert cli_main(["reproduce", "--quiet", "--config", write(tmp_path, text)]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+
+
+def test_unknown_option_exits_2():
+    with pytest.raises(SystemExit) as exit_info:
+        cli_main(["reproduce", "--no-such-option"])
+    assert exit_info.value.code == 2
+
+
+def test_the_paper_config_file_is_valid_for_fit_and_reproduce():
+    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "paper.toml")
+    assert config.fit.hidden == 512 and config.fit.epochs == 6
+    assert config.experiment.levels == (0.2, 0.4)
