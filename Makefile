@@ -17,7 +17,7 @@ export MPLBACKEND := Agg
 .PHONY: demo test setup build system-deps osqp-sources test-cpp test-asan test-python lint bench clean
 
 demo: build
-	$(VENV)/bin/lbmpc demo --out results
+	$(VENV)/bin/lbmpc reproduce --config configs/paper.toml --out results
 
 test: build test-cpp test-asan test-python lint
 
