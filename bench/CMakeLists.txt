@@ -1,1 +1,4 @@
 # C++ benchmarks (targets are added by their issues; make bench runs them)
+add_executable(lstm_latency lstm_latency.cpp)
+target_link_libraries(lstm_latency PRIVATE lbmpc_core)
+target_compile_options(lstm_latency PRIVATE -Wall -Wextra -Wpedantic)

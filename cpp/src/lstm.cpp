@@ -18,8 +18,11 @@ namespace lbmpc {
 
 namespace {
 
+constexpr Eigen::Index kStreamRowBlock = 4096;
+// A layer whose weights fit in L2 runs register-blocked kernels (faster when the weights come from cache); a larger
+// one streams its input matrix in memory order and uses Eigen's GEMV for the recurrent step (faster from L3/DRAM).
+constexpr std::size_t kCacheResidentLayerBytes = std::size_t{1} << 20;
 constexpr int kMinHidden = 8, kMaxHidden = 1024, kMinLayers = 1, kMaxLayers = 3, kMinWindow = 1, kMaxWindow = 64;
-constexpr Eigen::Index kRowBlock = 256;  // rows of the input projection kept in L1 while the weights stream once
 
 void require_range(const char* name, int value, int lo, int hi) {
   if (value < lo || value > hi) {
@@ -108,11 +111,12 @@ double parse_double(const SafetensorsFile& file, const std::string& key) {
       file, key, [](const std::string& t, std::size_t* used) { return std::stod(t, used); }, "a finite number");
 }
 
-// proj(:, t) += sum_k w(:, k) x(k, t) for all t: every weight is read once, the output block stays in L1.
+// proj(:, t) += sum_k w(:, k) x(k, t) for all t, walking w column after column in memory order (prefetch-friendly
+// streaming of a large matrix, each weight read once); proj stays in L1/L2.
 void accumulate_projection(const Eigen::MatrixXf& w, const Eigen::MatrixXf& x, Eigen::MatrixXf& proj) {
   const Eigen::Index rows = w.rows(), depth = w.cols(), steps = x.cols();
-  for (Eigen::Index r0 = 0; r0 < rows; r0 += kRowBlock) {
-    const Eigen::Index nr = std::min(kRowBlock, rows - r0);
+  for (Eigen::Index r0 = 0; r0 < rows; r0 += kStreamRowBlock) {
+    const Eigen::Index nr = std::min(kStreamRowBlock, rows - r0);
     Eigen::Index k = 0;
     for (; k + 4 <= depth; k += 4) {
       const auto w0 = w.col(k).segment(r0, nr), w1 = w.col(k + 1).segment(r0, nr);
@@ -123,6 +127,51 @@ void accumulate_projection(const Eigen::MatrixXf& w, const Eigen::MatrixXf& x, E
     }
     for (; k < depth; ++k) {
       for (Eigen::Index t = 0; t < steps; ++t) proj.col(t).segment(r0, nr) += w.col(k).segment(r0, nr) * x(k, t);
+    }
+  }
+}
+
+// out(:, t) = add(:, t) + w x(:, t) for t < steps (add may alias out). Rows go in blocks of kBlockPackets SIMD
+// packets held in registers over the whole depth; for each block every t is done before the next block, so the
+// block of w (block rows x depth) is read from memory once and reused from cache for the other steps.
+using Packet = Eigen::internal::packet_traits<float>::type;
+constexpr Eigen::Index kPacket = sizeof(Packet) / sizeof(float);
+constexpr Eigen::Index kBlockPackets = 8;
+
+template <int Packets>
+void multiply_add_block(const float* w, Eigen::Index ld, Eigen::Index depth, const float* x, const float* add,
+                        float* out) {
+  using namespace Eigen::internal;
+  Packet acc[Packets];
+  for (int i = 0; i < Packets; ++i) acc[i] = ploadu<Packet>(add + i * kPacket);
+  for (Eigen::Index k = 0; k < depth; ++k) {
+    const Packet xk = pset1<Packet>(x[k]);
+    const float* column = w + k * ld;
+    for (int i = 0; i < Packets; ++i) acc[i] = pmadd(ploadu<Packet>(column + i * kPacket), xk, acc[i]);
+  }
+  for (int i = 0; i < Packets; ++i) pstoreu(out + i * kPacket, acc[i]);
+}
+
+// Columns are `steps` consecutive columns of column-major storage: x (depth rows), add and out (w.rows() rows).
+void multiply_add(const Eigen::MatrixXf& w, const float* x, const float* add, float* out, Eigen::Index steps) {
+  const Eigen::Index rows = w.rows(), depth = w.cols(), block = kBlockPackets * kPacket;
+  Eigen::Index r = 0;
+  for (; r + block <= rows; r += block) {
+    for (Eigen::Index t = 0; t < steps; ++t) {
+      multiply_add_block<kBlockPackets>(w.data() + r, rows, depth, x + t * depth, add + t * rows + r,
+                                        out + t * rows + r);
+    }
+  }
+  for (; r + kPacket <= rows; r += kPacket) {
+    for (Eigen::Index t = 0; t < steps; ++t) {
+      multiply_add_block<1>(w.data() + r, rows, depth, x + t * depth, add + t * rows + r, out + t * rows + r);
+    }
+  }
+  for (; r < rows; ++r) {
+    for (Eigen::Index t = 0; t < steps; ++t) {
+      float sum = add[t * rows + r];
+      for (Eigen::Index k = 0; k < depth; ++k) sum += w(r, k) * x[t * depth + k];
+      out[t * rows + r] = sum;
     }
   }
 }
@@ -349,15 +398,26 @@ void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::
                .cast<float>();
   for (std::size_t l = 0; l < layers_.size(); ++l) {
     const Layer& layer = layers_[l];
+    const Eigen::MatrixXf& layer_input = l == 0 ? input_ : sequence_;
+    const bool resident =
+        (layer.w_input.size() + layer.w_recurrent.size()) * sizeof(float) <= kCacheResidentLayerBytes;
     projection_.colwise() = layer.bias;
-    accumulate_projection(layer.w_input, l == 0 ? input_ : sequence_, projection_);
+    if (resident) {
+      multiply_add(layer.w_input, layer_input.data(), projection_.data(), projection_.data(), p);
+    } else {
+      accumulate_projection(layer.w_input, layer_input, projection_);
+    }
     cell_.setZero();
     for (Eigen::Index t = 0; t < p; ++t) {
       if (t == 0) {
         gates_ = projection_.col(0);
       } else {
-        gates_.noalias() = layer.w_recurrent * sequence_.col(t - 1);
-        gates_ += projection_.col(t);
+        if (resident) {
+          multiply_add(layer.w_recurrent, sequence_.col(t - 1).data(), projection_.col(t).data(), gates_.data(), 1);
+        } else {
+          gates_.noalias() = layer.w_recurrent * sequence_.col(t - 1);
+          gates_ += projection_.col(t);
+        }
       }
       gates_.head(3 * h) = gates_.head(3 * h).array().logistic();
       gates_.tail(h) = gates_.tail(h).array().tanh();

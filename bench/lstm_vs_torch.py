@@ -1,0 +1,101 @@
+"""One window prediction: the C++ lbmpc.Lstm against the same PyTorch model, one thread, in the same run.
+
+    .venv/bin/python bench/lstm_vs_torch.py [--build build/release]
+
+Builds ResidualLSTM models (hidden 64 and 512, 2 layers, p = 5, n_in = 10) with seeded random weights, exports
+them, times them in PyTorch (torch.set_num_threads(1), torch.inference_mode, eval mode, one (1, 5, 10) window,
+normalization not included), then runs the C++ benchmark `lstm_latency` on the exported files (predict_into,
+normalization included) and prints one JSON object with both times and the ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import lbmpc
+from lbmpc.learning import Normalization, ResidualLSTM, export
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def torch_latency_us(model: ResidualLSTM, window: torch.Tensor, blocks: int = 15) -> float:
+    """Median over blocks of the mean time per forward pass [us]."""
+    with torch.inference_mode():
+        for _ in range(20):
+            model(window)
+        start = time.perf_counter()
+        for _ in range(5):
+            model(window)
+        calls = max(1, int(0.02 / ((time.perf_counter() - start) / 5)))
+        per_call = []
+        for _ in range(blocks):
+            start = time.perf_counter()
+            for _ in range(calls):
+                model(window)
+            per_call.append((time.perf_counter() - start) / calls)
+    return float(np.median(per_call) * 1e6)
+
+
+def python_binding_latency_us(lstm: lbmpc.Lstm, window: np.ndarray, calls: int = 2000) -> float:
+    """lbmpc.Lstm.predict from Python (checks and conversion included) [us]."""
+    for _ in range(20):
+        lstm.predict(window)
+    calls = max(10, calls if lstm.hidden <= 128 else 100)
+    start = time.perf_counter()
+    for _ in range(calls):
+        lstm.predict(window)
+    return (time.perf_counter() - start) / calls * 1e6
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--build", type=Path, default=REPO / "build" / "release", help="CMake build folder")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    n_in, nx, window = 10, 8, 5
+    norm = Normalization(rng.normal(size=n_in), rng.uniform(0.5, 2, n_in), rng.normal(size=nx), rng.uniform(0.5, 2, nx))
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        paths, models = [], []
+        for hidden in (64, 512):
+            torch.manual_seed(hidden)
+            model = ResidualLSTM(n_in, nx, hidden=hidden, layers=2).eval()
+            paths.append(export(model, Path(tmp) / f"h{hidden}.safetensors", norm, {"nx": nx, "window": window}))
+            models.append(model)
+        z = torch.from_numpy(rng.normal(size=(1, window, n_in)).astype(np.float32))
+        torch_us = [torch_latency_us(m, z) for m in models]
+        raw = norm.x_mean + norm.x_std * z[0].double().numpy()
+        binding_us = [python_binding_latency_us(lbmpc.Lstm.load(p), raw) for p in paths]
+        run = subprocess.run(
+            [str(args.build / "bench" / "lstm_latency"), *map(str, paths)], capture_output=True, text=True, check=True
+        )
+        cpp = json.loads(run.stdout)
+    for k, hidden in enumerate((64, 512)):
+        c = cpp["models"][k]
+        results.append(
+            {
+                "hidden": hidden,
+                "cpp_predict_into_us": c["predict_us"],
+                "cpp_from_python_predict_us": round(binding_us[k], 3),
+                "torch_us": round(torch_us[k], 3),
+                "torch_over_cpp": round(torch_us[k] / c["predict_us"], 2),
+                "streaming_bound_us": c["streaming_bound_us"],
+                "cpp_over_bound": c["ratio_to_bound"],
+                "weights_once_bound_us": c["weights_once_bound_us"],
+            }
+        )
+    print(json.dumps({"read_bandwidth_GBps": cpp["read_bandwidth_GBps"], "models": results}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
