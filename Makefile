@@ -14,7 +14,7 @@ OSQP_MARKER := third_party/osqp-0.6.7.post3/osqp_sources/src/osqp.c
 CPP_SOURCES := $(shell find cpp tests/cpp bench cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
 export MPLBACKEND := Agg
 
-.PHONY: demo test setup build system-deps osqp-sources test-cpp test-asan test-python lint bench clean
+.PHONY: demo test setup build system-deps osqp-sources test-cpp test-asan test-python lint bench bench-lstm clean
 
 demo: build
 	$(VENV)/bin/lbmpc demo --out results
@@ -81,6 +81,9 @@ lint: $(STAMPS)/python-deps
 # ---- benchmarks (never part of the tests) -------------------------------------------------------
 bench: build
 	$(BUILD)/bench/step_latency
+
+bench-lstm: build
+	$(BUILD)/bench/lstm_latency && $(VPY) bench/lstm_vs_torch.py --build $(BUILD)
 
 clean:
 	rm -rf build $(VENV)/.lbmpc-stamps

@@ -4,8 +4,9 @@
 
 Builds ResidualLSTM models (hidden 64 and 512, 2 layers, p = 5, n_in = 10) with seeded random weights, exports
 them, times them in PyTorch (torch.set_num_threads(1), torch.inference_mode, eval mode, one (1, 5, 10) window,
-normalization not included), then runs the C++ benchmark `lstm_latency` on the exported files (predict_into,
-normalization included) and prints one JSON object with both times and the ratio.
+normalization not included) and through lbmpc.Lstm.predict, then runs the C++ benchmark `lstm_latency` on the
+exported files (predict_into, normalization included) and prints one JSON object with the times and the ratio.
+Times are the best of many blocks of about 1 ms (the machine is shared); medians are printed beside them.
 """
 
 from __future__ import annotations
@@ -26,33 +27,22 @@ from lbmpc.learning import Normalization, ResidualLSTM, export
 REPO = Path(__file__).resolve().parents[1]
 
 
-def torch_latency_us(model: ResidualLSTM, window: torch.Tensor, blocks: int = 15) -> float:
-    """Median over blocks of the mean time per forward pass [us]."""
-    with torch.inference_mode():
-        for _ in range(20):
-            model(window)
-        start = time.perf_counter()
-        for _ in range(5):
-            model(window)
-        calls = max(1, int(0.02 / ((time.perf_counter() - start) / 5)))
-        per_call = []
-        for _ in range(blocks):
-            start = time.perf_counter()
-            for _ in range(calls):
-                model(window)
-            per_call.append((time.perf_counter() - start) / calls)
-    return float(np.median(per_call) * 1e6)
-
-
-def python_binding_latency_us(lstm: lbmpc.Lstm, window: np.ndarray, calls: int = 2000) -> float:
-    """lbmpc.Lstm.predict from Python (checks and conversion included) [us]."""
+def latency_us(call, seconds: float = 0.5) -> tuple[float, float]:
+    """(best, median) over blocks of about 1 ms of the mean time per call [us] (the machine is shared)."""
     for _ in range(20):
-        lstm.predict(window)
-    calls = max(10, calls if lstm.hidden <= 128 else 100)
+        call()
     start = time.perf_counter()
-    for _ in range(calls):
-        lstm.predict(window)
-    return (time.perf_counter() - start) / calls * 1e6
+    for _ in range(5):
+        call()
+    first = (time.perf_counter() - start) / 5
+    calls = max(1, int(1e-3 / first))
+    per_call = []
+    for _ in range(max(31, int(seconds / (first * calls)))):
+        start = time.perf_counter()
+        for _ in range(calls):
+            call()
+        per_call.append((time.perf_counter() - start) / calls)
+    return float(np.min(per_call) * 1e6), float(np.median(per_call) * 1e6)
 
 
 def main() -> int:
@@ -72,9 +62,11 @@ def main() -> int:
             paths.append(export(model, Path(tmp) / f"h{hidden}.safetensors", norm, {"nx": nx, "window": window}))
             models.append(model)
         z = torch.from_numpy(rng.normal(size=(1, window, n_in)).astype(np.float32))
-        torch_us = [torch_latency_us(m, z) for m in models]
+        with torch.inference_mode():
+            torch_us = [latency_us(lambda m=m: m(z)) for m in models]
         raw = norm.x_mean + norm.x_std * z[0].double().numpy()
-        binding_us = [python_binding_latency_us(lbmpc.Lstm.load(p), raw) for p in paths]
+        loaded = [lbmpc.Lstm.load(p) for p in paths]
+        binding_us = [latency_us(lambda lstm=lstm: lstm.predict(raw)) for lstm in loaded]
         run = subprocess.run(
             [str(args.build / "bench" / "lstm_latency"), *map(str, paths)], capture_output=True, text=True, check=True
         )
@@ -85,15 +77,18 @@ def main() -> int:
             {
                 "hidden": hidden,
                 "cpp_predict_into_us": c["predict_us"],
-                "cpp_from_python_predict_us": round(binding_us[k], 3),
-                "torch_us": round(torch_us[k], 3),
-                "torch_over_cpp": round(torch_us[k] / c["predict_us"], 2),
+                "cpp_predict_into_median_us": c["predict_median_us"],
+                "cpp_from_python_predict_us": round(binding_us[k][0], 3),
+                "torch_us": round(torch_us[k][0], 3),
+                "torch_median_us": round(torch_us[k][1], 3),
+                "torch_over_cpp": round(torch_us[k][0] / c["predict_us"], 2),
                 "streaming_bound_us": c["streaming_bound_us"],
                 "cpp_over_bound": c["ratio_to_bound"],
                 "weights_once_bound_us": c["weights_once_bound_us"],
             }
         )
-    print(json.dumps({"read_bandwidth_GBps": cpp["read_bandwidth_GBps"], "models": results}, indent=2))
+    report = {k: cpp[k] for k in ("read_bandwidth_GBps", "bound_bandwidth_GBps")}
+    print(json.dumps(report | {"models": results}, indent=2))
     return 0
 
 

@@ -420,7 +420,10 @@ def state_layout(n_modes: int) -> list[str]:
 
 
 def residual_metrics(actual: np.ndarray, predicted: np.ndarray) -> dict[str, list[float]]:
-    """Per component: RMSE of the prediction, RMSE of predicting zero (the nominal model alone), and R^2."""
+    """Per component: RMSE of the prediction, RMSE of predicting zero (the nominal model alone), and R^2.
+
+    ``fit`` reports them against the measured residual (noise included) and against its noise-free part
+    ``f_actual(x, u) - f_nom(x, u)`` at the measured states, the part a predictor can learn."""
     error = predicted - actual
     ss_res = np.sum(error**2, axis=0)
     ss_tot = np.sum((actual - actual.mean(axis=0)) ** 2, axis=0)
@@ -452,6 +455,8 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     n = round(c.duration / c.dt)
     sim = simulate(plant, np.zeros(plant.nx), paper_excitation(n, c.dt, c.amplitude, c.omega), progress=progress)
     dx = residuals(FlexibleArm(nominal_params), sim.x, sim.u, c.dt, c.substeps)
+    # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the torque noise.
+    noise_free = dx - residuals(plant.arm, sim.x, sim.u, c.dt, c.substeps)
     features, targets = feature_rows(c.feature_set, sim.x, sim.u, dx)
     data = split_windows(features, targets, c.window, c.train_fraction)
 
@@ -460,6 +465,7 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed, device=c.device,
                     progress=progress)  # fmt: skip
     predicted = predict_raw(model, data.norm, data.test_windows)
+    test_noise_free = noise_free[data.test_time_index - 1]  # row j of dx is dx_{j+1}
     layout = state_layout(c.n_modes)
     metrics = {
         "config": asdict(c),
@@ -471,6 +477,7 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
         "n_test_windows": int(data.test_windows.shape[0]),
         **history,
         "test": residual_metrics(data.test_targets, predicted),
+        "test_vs_noise_free_residual": residual_metrics(test_noise_free, predicted),
     }
     model_path = export(
         model,
@@ -492,7 +499,7 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     )
     figure_path = plot_residual_fit(
         data.test_time_index * c.dt, data.test_targets, predicted, layout, out / "fig5_residuals.png",
-        title=f"residual fit on the test data, uncertainty {c.uncertainty}",
+        title=f"residual fit on the test data, uncertainty {c.uncertainty}", noise_free=test_noise_free,
     )  # fmt: skip
     wall = time.perf_counter() - start
     metrics["wall_time_s"] = wall

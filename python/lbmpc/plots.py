@@ -53,19 +53,28 @@ def plot_open_loop(result: SimResult, arm: FlexibleArm, path: str | Path, title:
 
 
 def plot_residual_fit(
-    t: np.ndarray, actual: np.ndarray, predicted: np.ndarray, names: list[str], path: str | Path, title: str = ""
+    t: np.ndarray,
+    actual: np.ndarray,
+    predicted: np.ndarray,
+    names: list[str],
+    path: str | Path,
+    title: str = "",
+    noise_free: np.ndarray | None = None,
 ) -> Path:
     """The paper's Fig. 5: actual vs predicted one-step residual over time, joint angles and joint rates.
 
     Args:
-        t: (m,) times of the residuals [s]; actual, predicted: (m, nx) residuals; names: nx state names.
+        t: (m,) times of the residuals [s]; actual, predicted: (m, nx) residuals; names: nx state names;
+        noise_free: optional (m, nx) residual without the torque noise (drawn as a thin line).
     """
     path = Path(path)
     nq = actual.shape[1] // 2
     joints = [0, 1, nq, nq + 1]  # theta1, theta2 and their rates
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, constrained_layout=True)
     for ax, i in zip(axes.ravel(), joints, strict=True):
-        ax.plot(t, actual[:, i], "k", lw=0.8, label="actual residual")
+        ax.plot(t, actual[:, i], color="0.6", lw=0.6, label="actual residual")
+        if noise_free is not None:
+            ax.plot(t, noise_free[:, i], "C0", lw=0.8, label="noise-free residual")
         ax.plot(t, predicted[:, i], "C1", lw=0.8, alpha=0.85, label="LSTM prediction")
         unit = "rad" if i < nq else "rad/s"
         ax.set(ylabel=f"d{names[i]} [{unit}]", title=f"residual of {names[i]}")

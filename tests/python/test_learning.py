@@ -279,3 +279,17 @@ def test_fit_command_unknown_option_exits_2_without_traceback(tmp_path):
     )  # fmt: skip
     assert run.returncode == 2
     assert "--bogus" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_without_noise_the_noise_free_residual_is_the_measured_one(tmp_path):
+    from lbmpc.learning import fit
+
+    result = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256, noise_variance=0.0), tmp_path, False)
+    m = result.metrics
+    np.testing.assert_allclose(m["test_vs_noise_free_residual"]["rmse"], m["test"]["rmse"], rtol=1e-12)
+    noisy = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256), tmp_path / "noisy", False).metrics
+    # with noise, the measured residual carries the unpredictable noise on top of the noise-free one
+    assert np.all(
+        np.array(noisy["test"]["rmse_zero_prediction"])
+        > np.array(noisy["test_vs_noise_free_residual"]["rmse_zero_prediction"])
+    )
