@@ -349,6 +349,7 @@ class FitConfig:
     epochs: int = 6
     batch_size: int = 64
     device: str = "cpu"
+    threads: int = 0  # torch CPU threads for training (0: PyTorch's default)
     seed: int = 0  # perturbation signs, torque noise, weight init, dropout, batch order
 
     def __post_init__(self) -> None:
@@ -377,6 +378,7 @@ class FitConfig:
             ("lr", 0.0 < self.lr < math.inf, "> 0"),
             ("epochs", 1 <= self.epochs <= 10000, "1..10000"),
             ("batch_size", 1 <= self.batch_size <= 1_000_000, "1..1000000"),
+            ("threads", 0 <= self.threads <= 1024, "0..1024"),
             ("seed", self.seed >= 0, ">= 0"),
         ]
         for name, ok, allowed in checks:
@@ -460,10 +462,16 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     features, targets = feature_rows(c.feature_set, sim.x, sim.u, dx)
     data = split_windows(features, targets, c.window, c.train_fraction)
 
+    threads = torch.get_num_threads()
+    if c.threads:
+        torch.set_num_threads(c.threads)
     torch.manual_seed(c.seed)
     model = ResidualLSTM(features.shape[1], targets.shape[1], hidden=c.hidden, layers=c.layers, dropout=c.dropout)
-    history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed, device=c.device,
-                    progress=progress)  # fmt: skip
+    try:
+        history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed,
+                        device=c.device, progress=progress)  # fmt: skip
+    finally:
+        torch.set_num_threads(threads)
     predicted = predict_raw(model, data.norm, data.test_windows)
     test_noise_free = noise_free[data.test_time_index - 1]  # row j of dx is dx_{j+1}
     layout = state_layout(c.n_modes)

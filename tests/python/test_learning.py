@@ -28,6 +28,15 @@ from lbmpc.learning import (
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # Tiny models train faster on one thread, and two spinning threads stall badly on a busy 2-vCPU machine.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 class DoublingArm:
     """A fake nominal model: f(x, u) = 2 x + sum(u)."""
 
@@ -197,7 +206,7 @@ def test_config_rejects_bad_values(tmp_path):
         FitConfig.from_toml(tmp_path / "c.toml")
 
 
-TINY = ["--hidden", "16", "--epochs", "2", "--duration", "12", "--batch-size", "128", "--quiet"]
+TINY = ["--hidden", "16", "--epochs", "2", "--duration", "8", "--batch-size", "128", "--quiet"]
 
 
 def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
