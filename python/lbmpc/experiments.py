@@ -80,7 +80,7 @@ class ReproduceConfig:
 
 
 QUICK = {
-    "fit": {"hidden": 16, "layers": 1, "epochs": 1, "duration": 30.0, "batch_size": 64},
+    "fit": {"hidden": 16, "layers": 1, "epochs": 1, "duration": 30.0, "batch_size": 64, "threads": 1},
     "experiment": {"levels": (0.2,), "run_time": 3.0},
 }
 
