@@ -1,1 +1,4 @@
 # C++ benchmarks (targets are added by their issues; make bench runs them)
+add_executable(step_latency step_latency.cpp)
+target_link_libraries(step_latency PRIVATE lbmpc_core)
+target_compile_options(step_latency PRIVATE -Wall -Wextra -Wpedantic)

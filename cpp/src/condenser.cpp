@@ -45,8 +45,8 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
   stage_hessian_ = Eigen::MatrixXd::Zero(nx, nx * horizon);
   stage_gradient_ = Eigen::MatrixXd::Zero(nx, horizon);
   costate_ = Eigen::MatrixXd::Zero(nx, horizon);
-  hessian_column_ = Eigen::MatrixXd::Zero(nx, nu);
-  hessian_column_next_ = Eigen::MatrixXd::Zero(nx, nu);
+  hessian_rows_ = Eigen::MatrixXd::Zero(nx, n);
+  hessian_rows_next_ = Eigen::MatrixXd::Zero(nx, n);
   input_hessian_ = Eigen::MatrixXd::Zero(n, n);
   input_gradient_ = Eigen::VectorXd::Zero(n);
   input_offset_ = Eigen::VectorXd::Zero(n);
@@ -69,12 +69,12 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
 void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& cost) {
   const int nx = nx_, nu = nu_, H = horizon_;
 
-  // Sensitivities S(l, j) = d x_{l+1} / d u_j: B_j on the diagonal, A_l S(l-1, j) below it.
-  for (int j = 0; j < H; ++j) {
-    sensitivity_.block(j * nx, j * nu, nx, nu) = lin.B.middleCols(j * nu, nu);
-    for (int l = j + 1; l < H; ++l) {
-      sensitivity_.block(l * nx, j * nu, nx, nu).noalias() =
-          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, j * nu, nx, nu);
+  // Sensitivities S(l, j) = d x_{l+1} / d u_j: B_l on the diagonal, A_l S(l-1, j) below it (all j < l at once).
+  for (int l = 0; l < H; ++l) {
+    sensitivity_.block(l * nx, l * nu, nx, nu) = lin.B.middleCols(l * nu, nu);
+    if (l > 0) {
+      sensitivity_.block(l * nx, 0, nx, l * nu).noalias() =
+          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, 0, nx, l * nu);
     }
   }
 
@@ -112,15 +112,15 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
     input_gradient_.segment(j * nu, nu).noalias() = lin.B.middleCols(j * nu, nu).transpose() * costate_.col(j);
   }
 
-  // Hessian in the inputs, column block j: Hu(i, j) = B_i' M_i, M_i = Hx_i S(i, j) + A_{i+1}' M_{i+1}.
-  for (int j = 0; j < H; ++j) {
-    for (int i = H - 1; i >= j; --i) {
-      hessian_column_.noalias() = stage_hessian_.middleCols(i * nx, nx) * sensitivity_.block(i * nx, j * nu, nx, nu);
-      if (i + 1 < H) hessian_column_.noalias() += lin.A.middleCols((i + 1) * nx, nx).transpose() * hessian_column_next_;
-      input_hessian_.block(i * nu, j * nu, nu, nu).noalias() =
-          lin.B.middleCols(i * nu, nu).transpose() * hessian_column_;
-      hessian_column_next_ = hessian_column_;
-    }
+  // Hessian in the inputs, block row i, all column blocks j <= i at once: Hu(i, j) = B_i' M_i(j),
+  // M_i = Hx_i S(i, .) + A_{i+1}' M_{i+1}, from i = H-1 down to 0.
+  for (int i = H - 1; i >= 0; --i) {
+    const int cols = (i + 1) * nu;
+    auto M = hessian_rows_.leftCols(cols);
+    M.noalias() = stage_hessian_.middleCols(i * nx, nx) * sensitivity_.block(i * nx, 0, nx, cols);
+    if (i + 1 < H) M.noalias() += lin.A.middleCols((i + 1) * nx, nx).transpose() * hessian_rows_next_.leftCols(cols);
+    input_hessian_.block(i * nu, 0, nu, cols).noalias() = lin.B.middleCols(i * nu, nu).transpose() * M;
+    hessian_rows_next_.leftCols(cols) = M;
   }
   for (int j = 0; j < H; ++j) {
     for (int i = 0; i < j; ++i) {

@@ -33,7 +33,7 @@ bool RiccatiSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eige
   H_ = Q;
   for (iterations_ = 1; iterations_ <= max_iterations_; ++iterations_) {
     W_.setIdentity();
-    W_.noalias() += G_ * H_;
+    W_.noalias() += G_.lazyProduct(H_);
     lu_.compute(W_);
     W_inv_A_ = lu_.permutationP() * A_;
     lu_.matrixLU().triangularView<Eigen::UnitLower>().solveInPlace(W_inv_A_);
@@ -42,13 +42,13 @@ bool RiccatiSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eige
     lu_.matrixLU().triangularView<Eigen::UnitLower>().solveInPlace(W_inv_G_);
     lu_.matrixLU().triangularView<Eigen::Upper>().solveInPlace(W_inv_G_);
 
-    A_next_.noalias() = A_ * W_inv_A_;
-    product_.noalias() = W_inv_G_ * A_.transpose();
+    A_next_.noalias() = A_.lazyProduct(W_inv_A_);
+    product_.noalias() = W_inv_G_.lazyProduct(A_.transpose());
     G_next_ = G_;
-    G_next_.noalias() += A_ * product_;
-    product_.noalias() = H_ * W_inv_A_;
+    G_next_.noalias() += A_.lazyProduct(product_);
+    product_.noalias() = H_.lazyProduct(W_inv_A_);
     H_next_ = H_;
-    H_next_.noalias() += A_.transpose() * product_;
+    H_next_.noalias() += A_.transpose().lazyProduct(product_);
 
     const double change = (H_next_ - H_).cwiseAbs().maxCoeff();
     A_.swap(A_next_);

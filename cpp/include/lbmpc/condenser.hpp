@@ -78,8 +78,7 @@ class Condenser {
   Eigen::MatrixXd stage_hessian_;  // nx x (nx H): Hx_l for x_l, l = 1..H
   Eigen::MatrixXd stage_gradient_;  // nx x H: g_l
   Eigen::MatrixXd costate_;        // nx x H: backward sums for the gradient
-  Eigen::MatrixXd hessian_column_;  // nx x nu: backward sums for one Hessian column
-  Eigen::MatrixXd hessian_column_next_;
+  Eigen::MatrixXd hessian_rows_, hessian_rows_next_;  // nx x n: backward sums M_i for one block row
   Eigen::MatrixXd input_hessian_;  // S' Hx S in the inputs u, n x n
   Eigen::VectorXd input_gradient_;  // S' g in the inputs u, n
   Eigen::VectorXd input_offset_;   // u_prev stacked - u_guess, n

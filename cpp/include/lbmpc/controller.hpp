@@ -22,7 +22,7 @@ struct MpcSettings {
   Eigen::Vector2d u_max{20.0, 20.0};    ///< |u_j| <= u_max_j [N m], > 0
   Eigen::Vector2d du_max{1.0, 1.0};     ///< |du_j| <= du_max_j per sample [N m], > 0
   Eigen::Vector2d tip_weight{1e4, 1e4};    ///< Q on the tip error (x, y) [1/m^2], >= 0
-  Eigen::Vector2d du_weight{1e-2, 1e-2};   ///< R on the increments [1/(N m)^2], > 0
+  Eigen::Vector2d du_weight{1e-1, 1e-1};   ///< R on the increments [1/(N m)^2], > 0
   Eigen::Vector2d joint_angle_weight{1e3, 1e3};  ///< W on theta - theta_ref [1/rad^2], >= 0
   Eigen::Vector2d joint_rate_weight{1e3, 1e3};   ///< W on thetadot - thetadot_ref [s^2/rad^2], >= 0
   double modal_weight = 0.0;            ///< W on the modal amplitudes [1/m^2], >= 0
