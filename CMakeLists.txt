@@ -21,9 +21,9 @@ if(LBMPC_SANITIZE)
 endif()
 if(LBMPC_NATIVE)
   add_compile_options(-march=native)
-  # GCC 12 reports -Wmaybe-uninitialized inside its own AVX-512 intrinsics (avx512fintrin.h, the
-  # _mm256_undefined_pd() of _mm512_extractf64x4_pd) wherever Eigen's transposed matrix-vector product is inlined.
-  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # GCC 12 reports false -Wmaybe-uninitialized inside its own AVX-512 intrinsics (_mm512_undefined_*) whenever
+  # Eigen's vectorized kernels are instantiated with -march=native; fixed in GCC 13.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
     add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-maybe-uninitialized>)
   endif()
 endif()
