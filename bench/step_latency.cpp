@@ -1,7 +1,9 @@
 // Per-step latency of the controller in a closed-loop tracking task, pure C++, one thread.
 // The nominal arm is both the prediction model and the plant (no noise); the reference is the default 20 s
 // circle of the tip (lbmpc.reference.circle_reference), padded with its end point past 20 s.
-// Usage: step_latency [N steps, default 2000]. Prints JSON: p50, p99, max per part, per controller and horizon.
+// Controllers: nominal MPC, LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
+// weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50.
+// Usage: step_latency [N steps, default 2000] [--model FILE]. Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -13,6 +15,7 @@
 
 #include "lbmpc/arm.hpp"
 #include "lbmpc/controller.hpp"
+#include "lbmpc/lstm.hpp"
 
 namespace {
 
@@ -82,9 +85,27 @@ void print_part(const char* name, const std::vector<double>& values, bool last) 
   std::printf("      \"%s\": {\"p50\": %.1f, \"p99\": %.1f, \"max\": %.1f}%s\n", name, p.p50, p.p99, p.max, last ? "" : ",");
 }
 
-void print_result(const std::string& name, int horizon, const RunResult& r, bool last) {
+/// Median time of one window prediction of the LSTM alone [us].
+double window_prediction_us(lbmpc::Lstm lstm) {
+  Eigen::MatrixXd window = Eigen::MatrixXd::Constant(lstm.window(), lstm.n_in(), 0.1);
+  Eigen::VectorXd out(lstm.n_out());
+  std::vector<double> times;
+  for (int i = 0; i < 2000; ++i) {
+    window(0, 0) = 1e-3 * i;
+    const auto start = std::chrono::steady_clock::now();
+    lstm.predict_into(window, out);
+    times.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count());
+  }
+  return percentiles(times).p50;
+}
+
+void print_result(const std::string& name, int horizon, const RunResult& r, double window_us, bool last) {
   std::printf("    {\"controller\": \"%s\", \"horizon\": %d, \"tip_rmse_mm\": %.2f, \"fallbacks\": %d,\n", name.c_str(),
               horizon, 1e3 * r.rmse, r.fallbacks);
+  if (window_us > 0.0) {
+    std::printf("      \"lstm_window_us\": %.2f, \"lstm_p50_over_H_windows\": %.3f,\n", window_us,
+                percentiles(r.lstm).p50 / (horizon * window_us));
+  }
   print_part("total_us", r.total, false);
   print_part("lstm_us", r.lstm, false);
   print_part("condense_us", r.condense, false);
@@ -97,11 +118,20 @@ void print_result(const std::string& name, int horizon, const RunResult& r, bool
 
 int main(int argc, char** argv) {
   int steps = 2000;
+  std::string model_path;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
-      std::printf("usage: step_latency [N steps, default 2000]\n");
+      std::printf("usage: step_latency [N steps, default 2000] [--model FILE]\n");
       return 0;
+    }
+    if (arg == "--model") {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "step_latency: --model needs a file\n");
+        return 2;
+      }
+      model_path = argv[++i];
+      continue;
     }
     steps = std::atoi(argv[i]);
     if (steps < 10) {
@@ -111,14 +141,47 @@ int main(int argc, char** argv) {
   }
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   const std::vector<int> horizons{10, 20, 50};
+  struct Variant {
+    std::string name;
+    std::unique_ptr<lbmpc::Lstm> lstm;
+  };
+  std::vector<Variant> variants;
+  variants.push_back({"nominal", nullptr});
+  try {
+    if (!model_path.empty()) {
+      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path))});
+    } else {
+      for (int hidden : {64, 512}) {
+        lbmpc::LstmMetadata meta;
+        meta.feature_set = "paper";
+        meta.nx = arm.nx();
+        meta.window = 5;
+        meta.hidden = hidden;
+        meta.layers = 2;
+        meta.dt = 0.01;
+        meta.nominal_fingerprint = arm.params().fingerprint();
+        variants.push_back({"lbmpc_hidden_" + std::to_string(hidden),
+                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42))});
+      }
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "step_latency: %s\n", e.what());
+    return 2;
+  }
   std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n  \"runs\": [\n", steps);
-  for (std::size_t h = 0; h < horizons.size(); ++h) {
-    lbmpc::MpcSettings settings;
-    settings.horizon = horizons[h];
-    lbmpc::Controller controller(arm, settings);
-    run(controller, 20);  // warm-up (caches, branch predictors)
-    const RunResult r = run(controller, steps);
-    print_result("nominal", horizons[h], r, h + 1 == horizons.size());
+  for (std::size_t v = 0; v < variants.size(); ++v) {
+    const double window_us = variants[v].lstm ? window_prediction_us(*variants[v].lstm) : 0.0;
+    for (std::size_t h = 0; h < horizons.size(); ++h) {
+      lbmpc::MpcSettings settings;
+      settings.horizon = horizons[h];
+      settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
+      auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
+                                         : std::make_unique<lbmpc::Controller>(arm, settings);
+      run(*controller, 20);  // warm-up (caches, branch predictors)
+      const RunResult r = run(*controller, steps);
+      print_result(variants[v].name, horizons[h], r, window_us, v + 1 == variants.size() && h + 1 == horizons.size());
+      std::fflush(stdout);
+    }
   }
   std::printf("  ]\n}\n");
   return 0;

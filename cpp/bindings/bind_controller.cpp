@@ -4,6 +4,7 @@
 #include <string>
 
 #include "lbmpc/controller.hpp"
+#include "lbmpc/lstm.hpp"
 #include "module.hpp"
 #include "numpy_arrays.hpp"
 
@@ -118,8 +119,12 @@ void bind_controller(py::module_& m) {
                          "Learning-based MPC of the flexible arm (nominal MPC when lstm is None): condensed du-QP, "
                          "real-time iteration, one persistent OSQP workspace.")
       .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& lstm) {
-             if (!lstm.is_none()) throw py::type_error("Controller: lstm must be None or an lbmpc.Lstm");
-             return std::make_unique<Controller>(nominal, settings);
+             if (lstm.is_none()) return std::make_unique<Controller>(nominal, settings);
+             if (!py::isinstance<Lstm>(lstm)) {
+               throw py::type_error("Controller: lstm must be None or an lbmpc.Lstm, got " +
+                                    std::string(py::str(py::type::of(lstm).attr("__name__"))));
+             }
+             return std::make_unique<Controller>(nominal, settings, lstm.cast<const Lstm&>());
            }),
            py::kw_only(), py::arg("nominal"), py::arg("settings") = MpcSettings{}, py::arg("lstm") = py::none())
       .def_property_readonly("settings", &Controller::settings)

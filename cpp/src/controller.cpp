@@ -110,6 +110,9 @@ Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings,
   info_.predicted_tip = Eigen::MatrixXd::Zero(horizon_, 2);
 }
 
+Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings, const Lstm& lstm)
+    : Controller(nominal, settings, std::make_unique<LstmResidualModel>(lstm)) {}
+
 void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
   if (x0.size() != nx_) {
     throw std::invalid_argument("Controller.reset: x0 must have " + std::to_string(nx_) + " entries, got " +

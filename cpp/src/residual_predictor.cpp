@@ -10,6 +10,16 @@ namespace {
 [[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
 }  // namespace
 
+LstmResidualModel::LstmResidualModel(const Lstm& lstm) : lstm_(lstm) {
+  const LstmMetadata& meta = lstm_.metadata();
+  info_.feature_set = meta.feature_set;
+  info_.window = meta.window;
+  info_.n_in = lstm_.n_in();
+  info_.n_out = lstm_.n_out();
+  info_.dt = meta.dt;
+  info_.nominal_fingerprint = meta.nominal_fingerprint;
+}
+
 ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int nx, int nu, double dt, int horizon,
                                      const std::string& nominal_fingerprint, bool allow_fingerprint_mismatch)
     : model_(std::move(model)), nx_(nx), nu_(nu), horizon_(horizon) {

@@ -154,6 +154,24 @@ TEST(NoAllocation, StepWithResidualModelAndSqpIterationsDoesNotAllocate) {
   run_closed_loop_without_allocation(controller, 100);
 }
 
+TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  for (const char* features : {"paper", "state"}) {
+    lbmpc::LstmMetadata meta;
+    meta.feature_set = features;
+    meta.nx = arm.nx();
+    meta.window = 5;
+    meta.hidden = 32;
+    meta.layers = 2;
+    meta.dt = 0.01;
+    meta.nominal_fingerprint = arm.params().fingerprint();
+    const lbmpc::Lstm lstm = lbmpc::Lstm::random(meta, 3);
+    lbmpc::MpcSettings settings;
+    lbmpc::Controller controller(arm, settings, lstm);
+    run_closed_loop_without_allocation(controller, 60);
+  }
+}
+
 TEST(NoAllocation, FallbackStepDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   lbmpc::MpcSettings settings;

@@ -1,6 +1,7 @@
 // The autoregressive residual predictor: which rows each window holds, and the fit checks of the model.
 #include <gtest/gtest.h>
 
+#include <initializer_list>
 #include <memory>
 #include <vector>
 
@@ -27,6 +28,13 @@ class RecordingModel : public ResidualModel {
   std::vector<Eigen::MatrixXd>* seen_;
 };
 
+Eigen::VectorXd values(std::initializer_list<double> v) {
+  Eigen::VectorXd out(static_cast<Eigen::Index>(v.size()));
+  Eigen::Index i = 0;
+  for (double value : v) out(i++) = value;
+  return out;
+}
+
 ResidualModelInfo info_for(const std::string& features, int nx, int nu, int window) {
   ResidualModelInfo info;
   info.feature_set = features;
@@ -43,17 +51,17 @@ TEST(ResidualPredictor, WindowsHoldHistoryThenPredictions) {
   std::vector<Eigen::MatrixXd> seen;
   ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen), nx, nu, 0.01, H,
                               "abc", false);
-  const Eigen::Vector3d x0(1.0, 2.0, 3.0);
+  const Eigen::VectorXd x0 = values({1.0, 2.0, 3.0});
   const Eigen::Vector2d u_prev(0.5, -0.5);
   predictor.reset(x0, u_prev);
 
   // Sample 0: measured x, dx; stages predict autoregressively.
-  const Eigen::Vector3d x(1.1, 2.1, 3.1), dx(0.01, 0.02, 0.03);
+  const Eigen::VectorXd x = values({1.1, 2.1, 3.1}), dx = values({0.01, 0.02, 0.03});
   predictor.begin_sample(x, dx, false);
   Eigen::VectorXd out(nx);
   std::vector<Eigen::VectorXd> predictions;
   for (int l = 0; l < H; ++l) {
-    const Eigen::Vector3d x_l = x + Eigen::Vector3d::Constant(l);
+    const Eigen::VectorXd x_l = x + Eigen::VectorXd::Constant(nx, l);
     const Eigen::Vector2d u_l(l, -l);
     predictor.predict_stage(l, x_l, u_l, out);
     predictions.push_back(out);
@@ -61,21 +69,21 @@ TEST(ResidualPredictor, WindowsHoldHistoryThenPredictions) {
   ASSERT_EQ(seen.size(), static_cast<std::size_t>(H));
   // Window 0: two rest rows [x0, 0, u_prev], then [x, dx, u_0].
   Eigen::RowVectorXd rest(2 * nx + nu), now(2 * nx + nu);
-  rest << x0.transpose(), Eigen::RowVector3d::Zero(), u_prev.transpose();
+  rest << x0.transpose(), Eigen::RowVectorXd::Zero(nx), u_prev.transpose();
   now << x.transpose(), dx.transpose(), 0.0, 0.0;
   EXPECT_EQ(seen[0].row(0), rest);
   EXPECT_EQ(seen[0].row(1), rest);
   EXPECT_EQ(seen[0].row(2), now);
   // Window 2 ends with the row of stage 2: predicted x, the prediction of stage 1 as dx, u_2.
   Eigen::RowVectorXd stage2(2 * nx + nu);
-  stage2 << (x + Eigen::Vector3d::Constant(2)).transpose(), predictions[1].transpose(), 2.0, -2.0;
+  stage2 << (x + Eigen::VectorXd::Constant(nx, 2.0)).transpose(), predictions[1].transpose(), 2.0, -2.0;
   EXPECT_EQ(seen[2].row(2), stage2);
   EXPECT_EQ(seen[2].row(1).segment(nx, nx), predictions[0].transpose());
 
   // Commit the applied input; the next sample's history ends with the completed row of sample 0.
   const Eigen::Vector2d applied(0.7, -0.2);
   predictor.commit(applied);
-  const Eigen::Vector3d x1(1.2, 2.2, 3.2), dx1(-0.01, 0.0, 0.01);
+  const Eigen::VectorXd x1 = values({1.2, 2.2, 3.2}), dx1 = values({-0.01, 0.0, 0.01});
   predictor.begin_sample(x1, dx1, true);
   predictor.predict_stage(0, x1, Eigen::Vector2d(0.0, 0.0), out);
   Eigen::RowVectorXd completed(2 * nx + nu);

@@ -70,6 +70,9 @@ class Controller {
   /// settings are invalid or the residual model does not fit the nominal model.
   Controller(const FlexibleArm& nominal, const MpcSettings& settings,
              std::unique_ptr<ResidualModel> residual_model = nullptr);
+  /// LB-MPC with the residual LSTM (copied). Throws std::invalid_argument if it does not fit the nominal model
+  /// (n_out != nx, unknown feature set or inconsistent n_in, dt, or the fingerprint unless allowed).
+  Controller(const FlexibleArm& nominal, const MpcSettings& settings, const Lstm& lstm);
 
   const MpcSettings& settings() const { return settings_; }
   const FlexibleArm& nominal() const { return arm_; }

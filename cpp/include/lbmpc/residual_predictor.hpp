@@ -3,6 +3,8 @@
 #include <memory>
 #include <string>
 
+#include "lbmpc/lstm.hpp"
+
 namespace lbmpc {
 
 /// Description of a learned one-step residual model (the fields of the exported LSTM metadata it needs).
@@ -22,6 +24,20 @@ class ResidualModel {
   virtual ~ResidualModel() = default;
   virtual const ResidualModelInfo& info() const = 0;
   virtual void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) = 0;
+};
+
+/// The residual LSTM (lbmpc::Lstm, its own copy of the weights and buffers) as a ResidualModel.
+class LstmResidualModel : public ResidualModel {
+ public:
+  explicit LstmResidualModel(const Lstm& lstm);
+  const ResidualModelInfo& info() const override { return info_; }
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
+    lstm_.predict_into(window, out);
+  }
+
+ private:
+  Lstm lstm_;
+  ResidualModelInfo info_;
 };
 
 /// Autoregressive residual prediction over the horizon (paper eq. 17-18, Remark 1). Keeps one feature matrix
