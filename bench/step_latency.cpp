@@ -2,7 +2,9 @@
 // The nominal arm is both the prediction model and the plant (no noise); the reference is the default 20 s
 // circle of the tip (lbmpc.reference.circle_reference), padded with its end point past 20 s.
 // Controllers: nominal MPC, LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
-// weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50.
+// weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. The outputs of a
+// random LSTM are scaled by 1e-6 before they enter the prediction (its random normalization would otherwise
+// add residuals of order one per sample and derail the task); the LSTM work per step is unchanged.
 // Usage: step_latency [N steps, default 2000] [--model FILE]. Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -30,6 +32,21 @@ Eigen::MatrixXd default_circle(int samples, double dt) {
   }
   return ref;
 }
+
+/// An lbmpc::Lstm whose outputs are multiplied by `scale`.
+class ScaledLstm : public lbmpc::ResidualModel {
+ public:
+  ScaledLstm(const lbmpc::Lstm& lstm, double scale) : model_(lstm), scale_(scale) {}
+  const lbmpc::ResidualModelInfo& info() const override { return model_.info(); }
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
+    model_.predict_into(window, out);
+    out *= scale_;
+  }
+
+ private:
+  lbmpc::LstmResidualModel model_;
+  double scale_;
+};
 
 struct Percentiles {
   double p50, p99, max;
@@ -144,12 +161,13 @@ int main(int argc, char** argv) {
   struct Variant {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
+    double output_scale;
   };
   std::vector<Variant> variants;
-  variants.push_back({"nominal", nullptr});
+  variants.push_back({"nominal", nullptr, 1.0});
   try {
     if (!model_path.empty()) {
-      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path))});
+      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), 1.0});
     } else {
       for (int hidden : {64, 512}) {
         lbmpc::LstmMetadata meta;
@@ -161,7 +179,7 @@ int main(int argc, char** argv) {
         meta.dt = 0.01;
         meta.nominal_fingerprint = arm.params().fingerprint();
         variants.push_back({"lbmpc_hidden_" + std::to_string(hidden),
-                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42))});
+                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42)), 1e-6});
       }
     }
   } catch (const std::exception& e) {
@@ -175,8 +193,9 @@ int main(int argc, char** argv) {
       lbmpc::MpcSettings settings;
       settings.horizon = horizons[h];
       settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
-      auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
-                                         : std::make_unique<lbmpc::Controller>(arm, settings);
+      std::unique_ptr<lbmpc::ResidualModel> residual;
+      if (variants[v].lstm) residual = std::make_unique<ScaledLstm>(*variants[v].lstm, variants[v].output_scale);
+      auto controller = std::make_unique<lbmpc::Controller>(arm, settings, std::move(residual));
       run(*controller, 20);  // warm-up (caches, branch predictors)
       const RunResult r = run(*controller, steps);
       print_result(variants[v].name, horizons[h], r, window_us, v + 1 == variants.size() && h + 1 == horizons.size());

@@ -127,8 +127,10 @@ void bind_controller(py::module_& m) {
              return std::make_unique<Controller>(nominal, settings, lstm.cast<const Lstm&>());
            }),
            py::kw_only(), py::arg("nominal"), py::arg("settings") = MpcSettings{}, py::arg("lstm") = py::none())
-      .def_property_readonly("settings", &Controller::settings)
-      .def_property_readonly("nominal", &Controller::nominal)
+      .def_property_readonly(
+          "settings", [](const Controller& c) { return MpcSettings(c.settings()); }, "a copy of the settings")
+      .def_property_readonly(
+          "nominal", [](const Controller& c) { return FlexibleArm(c.nominal()); }, "a copy of the nominal model")
       .def(
           "reset",
           [](Controller& c, const py::object& x0, const py::object& u_prev) {

@@ -187,6 +187,8 @@ def test_settings_keywords_and_validation():
 def test_controller_rejects_bad_input(arm):
     settings = lbmpc.MpcSettings(horizon=6)
     controller = lbmpc.Controller(nominal=arm, settings=settings)
+    controller.settings.horizon = 50  # a copy: the controller keeps its own settings
+    assert controller.settings.horizon == 6
     x = np.zeros(arm.nx)
     with pytest.raises(ValueError, match="u_prev"):
         controller.reset(x, np.array([0.0, 25.0]))
@@ -252,7 +254,9 @@ def test_controller_rejects_an_lstm_that_does_not_fit(arm):
     with pytest.raises(ValueError, match="n_out"):
         lbmpc.Controller(nominal=arm, settings=settings, lstm=random_lstm(arm, nx=6, nominal_fingerprint=fingerprint))
     with pytest.raises(ValueError, match="dt"):
-        lbmpc.Controller(nominal=arm, settings=settings, lstm=random_lstm(arm, dt=0.02, nominal_fingerprint=fingerprint))
+        lbmpc.Controller(
+            nominal=arm, settings=settings, lstm=random_lstm(arm, dt=0.02, nominal_fingerprint=fingerprint)
+        )
     other = lbmpc.ArmParams(m_L2=30.0).fingerprint()
     with pytest.raises(ValueError, match="fingerprint"):
         lbmpc.Controller(nominal=arm, settings=settings, lstm=random_lstm(arm, nominal_fingerprint=other))
