@@ -2,3 +2,7 @@
 add_executable(lstm_latency lstm_latency.cpp)
 target_link_libraries(lstm_latency PRIVATE lbmpc_core)
 target_compile_options(lstm_latency PRIVATE -Wall -Wextra -Wpedantic)
+
+add_executable(step_latency step_latency.cpp)
+target_link_libraries(step_latency PRIVATE lbmpc_core)
+target_compile_options(step_latency PRIVATE -Wall -Wextra -Wpedantic)
