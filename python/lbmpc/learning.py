@@ -353,7 +353,7 @@ class FitConfig:
     epochs: int = 6
     batch_size: int = 64
     device: str = "cpu"
-    threads: int = 0  # torch CPU threads for training (0: PyTorch's default)
+    threads: int = 1  # torch CPU threads for training (0: PyTorch's default; 1: no stalls on shared cores)
     seed: int = 0  # perturbation signs, torque noise, weight init, dropout, batch order
 
     def __post_init__(self) -> None:
