@@ -75,8 +75,8 @@ test-python: build
 	$(VPY) -m pytest -q
 
 lint: $(STAMPS)/python-deps
-	$(VENV)/bin/ruff check python tests bench
-	$(VENV)/bin/ruff format --check python tests bench
+	$(VENV)/bin/ruff check python tests bench scripts examples
+	$(VENV)/bin/ruff format --check python tests bench scripts examples
 
 # ---- benchmarks (never part of the tests) -------------------------------------------------------
 bench: build

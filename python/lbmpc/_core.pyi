@@ -1,0 +1,474 @@
+"""Type stubs of lbmpc._core (generated from the bindings by pybind11-stubgen, then simplified; see
+scripts/make_stub.py). Array arguments accept anything numpy converts to float64 of the documented shape."""
+
+from __future__ import annotations
+
+import typing
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__: list[str] = ["ArmParams", "Controller", "FlexibleArm", "Lstm", "MpcSettings"]
+
+class ArmParams:
+    """
+    Physical parameters of the rigid-flexible two-link arm (SI units); defaults are the paper's nominal values.
+    """
+
+    __hash__: typing.ClassVar[None] = None
+    def __eq__(self, arg0: ArmParams) -> bool: ...
+    def __getstate__(self) -> tuple: ...
+    def __init__(
+        self,
+        *,
+        L1: float = 0.3,
+        m_L1: float = 26.07,
+        J_L1: float = 20.86,
+        I_h: float = 30.0,
+        rhoA: float = 54.98,
+        EI: float = 16.485,
+        M_j: float = 5.0,
+        I_j: float = 15.0,
+        L2: float = 1.7,
+        m_L2: float = 10.0,
+        n_modes: int = 2,
+        damping_ratio: float = 0.01,
+    ) -> None:
+        """
+        Validated parameters (ValueError when out of range).
+        """
+    def __ne__(self, arg0: ArmParams) -> bool: ...
+    def __repr__(self) -> str: ...
+    def __setstate__(self, arg0: tuple) -> None: ...
+    def fingerprint(self) -> str:
+        """
+        16 hex digits identifying these parameters.
+        """
+    def perturbed(self, level: float, seed: int) -> ArmParams:
+        """
+        Copy with every inertial and stiffness parameter scaled by (1 +- level), signs drawn from seed.
+        """
+    def validate(self) -> None:
+        """
+        ValueError naming the first parameter out of range.
+        """
+    @property
+    def EI(self) -> float:
+        """
+        flexural rigidity of the flexible link [N m^2]
+        """
+    @EI.setter
+    def EI(self, arg0: float) -> None: ...
+    @property
+    def I_h(self) -> float:
+        """
+        hub inertia of link 2 about joint 2 [kg m^2]
+        """
+    @I_h.setter
+    def I_h(self, arg0: float) -> None: ...
+    @property
+    def I_j(self) -> float:
+        """
+        rotor inertia of joint 2 [kg m^2]
+        """
+    @I_j.setter
+    def I_j(self, arg0: float) -> None: ...
+    @property
+    def J_L1(self) -> float:
+        """
+        inertia of link 1 about joint 1 [kg m^2]
+        """
+    @J_L1.setter
+    def J_L1(self, arg0: float) -> None: ...
+    @property
+    def L1(self) -> float:
+        """
+        length of rigid link 1 [m]
+        """
+    @L1.setter
+    def L1(self, arg0: float) -> None: ...
+    @property
+    def L2(self) -> float:
+        """
+        length of the flexible link [m]
+        """
+    @L2.setter
+    def L2(self, arg0: float) -> None: ...
+    @property
+    def M_j(self) -> float:
+        """
+        elbow point mass at the end of link 1 [kg]
+        """
+    @M_j.setter
+    def M_j(self, arg0: float) -> None: ...
+    @property
+    def damping_ratio(self) -> float:
+        """
+        modal damping ratio [-], >= 0
+        """
+    @damping_ratio.setter
+    def damping_ratio(self, arg0: float) -> None: ...
+    @property
+    def m_L1(self) -> float:
+        """
+        mass of link 1 [kg] (enters only through J_L1)
+        """
+    @m_L1.setter
+    def m_L1(self, arg0: float) -> None: ...
+    @property
+    def m_L2(self) -> float:
+        """
+        payload point mass at the tip [kg]
+        """
+    @m_L2.setter
+    def m_L2(self, arg0: float) -> None: ...
+    @property
+    def n_modes(self) -> int:
+        """
+        assumed modes of the flexible link, 1..4
+        """
+    @n_modes.setter
+    def n_modes(self, arg0: int) -> None: ...
+    @property
+    def rhoA(self) -> float:
+        """
+        mass per length of the flexible link [kg/m]
+        """
+    @rhoA.setter
+    def rhoA(self, arg0: float) -> None: ...
+
+class FlexibleArm:
+    """
+    Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m], x = [q, qd], u = joint torques [N m].
+    """
+    def __init__(self, params: ArmParams = ...) -> None: ...
+    def __repr__(self) -> str: ...
+    def bias(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:
+        """
+        Coriolis and centrifugal terms h(q, qd), (nq,)
+        """
+    def damping_matrix(self) -> NDArray[np.float64]:
+        """
+        D, (nq, nq)
+        """
+    def dynamics(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+        """
+        xdot = f(x, u), (nx,)
+        """
+    def energy(self, x: ArrayLike) -> float:
+        """
+        T + V [J]
+        """
+    def linearize(
+        self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """
+        exact Jacobians (A (nx, nx), B (nx, 2)) of step()
+        """
+    def mass_matrix(self, q: ArrayLike) -> NDArray[np.float64]:
+        """
+        M(q), (nq, nq)
+        """
+    def natural_frequencies(self) -> NDArray[np.float64]:
+        """
+        locked-joint frequencies [rad/s], (n_modes,)
+        """
+    def step(self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1) -> NDArray[np.float64]:
+        """
+        RK4 step of length dt [s], (nx,)
+        """
+    def stiffness_matrix(self) -> NDArray[np.float64]:
+        """
+        K, (nq, nq)
+        """
+    def tip_jacobian(self, x: ArrayLike) -> NDArray[np.float64]:
+        """
+        d tip_position / dx, (2, nx)
+        """
+    def tip_position(self, x: ArrayLike) -> NDArray[np.float64]:
+        """
+        tip position in the base frame [m], (2,)
+        """
+    @property
+    def n_modes(self) -> int: ...
+    @property
+    def nq(self) -> int: ...
+    @property
+    def nu(self) -> int: ...
+    @property
+    def nx(self) -> int: ...
+    @property
+    def params(self) -> ArmParams:
+        """
+        a copy of the parameters
+        """
+
+class Lstm:
+    """
+    Residual LSTM forward pass (float32): raw feature window (window, n_in) -> raw residual (n_out,).
+    """
+    @staticmethod
+    def load(path: ArrayLike) -> Lstm:
+        """
+        Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError).
+        """
+    @staticmethod
+    def random(
+        *,
+        feature_set: str = "paper",
+        nx: int = 8,
+        window: int = 5,
+        hidden: int = 64,
+        layers: int = 2,
+        dt: float = 0.01,
+        nominal_fingerprint: str = "",
+        seed: int = 0,
+    ) -> Lstm:
+        """
+        Random weights and normalization (benchmarks, tests).
+        """
+    def __repr__(self) -> str: ...
+    def predict(self, window: ArrayLike) -> NDArray[np.float64]:
+        """
+        Raw features (window, n_in), oldest row first -> raw residual dx (n_out,).
+        """
+    def save(self, path: ArrayLike) -> None:
+        """
+        Write the model in the format load() reads.
+        """
+    @property
+    def dt(self) -> float: ...
+    @property
+    def feature_set(self) -> str: ...
+    @property
+    def hidden(self) -> int: ...
+    @property
+    def layers(self) -> int: ...
+    @property
+    def n_in(self) -> int: ...
+    @property
+    def n_out(self) -> int: ...
+    @property
+    def nominal_fingerprint(self) -> str: ...
+    @property
+    def nx(self) -> int: ...
+    @property
+    def weight_bytes(self) -> int:
+        """
+        float32 weight storage [bytes]
+        """
+    @property
+    def window(self) -> int: ...
+
+class MpcSettings:
+    """
+    MPC settings. Keyword arguments set any field; an unknown keyword raises TypeError, a bad value ValueError. Per-joint fields take a number (both joints) or two values.
+    """
+    def __init__(self, **kwargs) -> None: ...
+    def validate(self) -> None:
+        """
+        ValueError naming the first bad field.
+        """
+    @property
+    def adaptive_rho_interval(self) -> int:
+        """
+        OSQP rho update interval (0: fixed rho)
+        """
+    @adaptive_rho_interval.setter
+    def adaptive_rho_interval(self, arg1: int) -> None: ...
+    @property
+    def allow_fingerprint_mismatch(self) -> bool:
+        """
+        accept an Lstm trained for other nominal parameters
+        """
+    @allow_fingerprint_mismatch.setter
+    def allow_fingerprint_mismatch(self, arg0: bool) -> None: ...
+    @property
+    def check_termination(self) -> int:
+        """
+        OSQP residual check interval, >= 1
+        """
+    @check_termination.setter
+    def check_termination(self, arg1: int) -> None: ...
+    @property
+    def dt(self) -> float:
+        """
+        sampling time [s], > 0
+        """
+    @dt.setter
+    def dt(self, arg0: float) -> None: ...
+    @property
+    def du_max(self) -> NDArray[np.float64]:
+        """
+        |du| bound per joint per sample [N m], > 0
+        """
+    @du_max.setter
+    def du_max(self, arg1: ArrayLike) -> None: ...
+    @property
+    def du_weight(self) -> NDArray[np.float64]:
+        """
+        R on the increments, > 0
+        """
+    @du_weight.setter
+    def du_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def eps_abs(self) -> float:
+        """
+        OSQP absolute tolerance, > 0
+        """
+    @eps_abs.setter
+    def eps_abs(self, arg1: float) -> None: ...
+    @property
+    def eps_rel(self) -> float:
+        """
+        OSQP relative tolerance, >= 0
+        """
+    @eps_rel.setter
+    def eps_rel(self, arg1: float) -> None: ...
+    @property
+    def horizon(self) -> int:
+        """
+        H, samples, >= 1
+        """
+    @horizon.setter
+    def horizon(self, arg0: int) -> None: ...
+    @property
+    def joint_angle_weight(self) -> NDArray[np.float64]:
+        """
+        weight on theta - theta_ref, >= 0
+        """
+    @joint_angle_weight.setter
+    def joint_angle_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def joint_rate_weight(self) -> NDArray[np.float64]:
+        """
+        weight on rate errors, >= 0
+        """
+    @joint_rate_weight.setter
+    def joint_rate_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def max_iter(self) -> int:
+        """
+        OSQP iteration limit, >= 1
+        """
+    @max_iter.setter
+    def max_iter(self, arg1: int) -> None: ...
+    @property
+    def modal_rate_weight(self) -> float:
+        """
+        weight on the modal rates, >= 0
+        """
+    @modal_rate_weight.setter
+    def modal_rate_weight(self, arg0: float) -> None: ...
+    @property
+    def modal_weight(self) -> float:
+        """
+        weight on the modal amplitudes [1/m^2], >= 0
+        """
+    @modal_weight.setter
+    def modal_weight(self, arg0: float) -> None: ...
+    @property
+    def polish(self) -> bool:
+        """
+        OSQP polishing (allocates; off by default)
+        """
+    @polish.setter
+    def polish(self, arg1: bool) -> None: ...
+    @property
+    def rho(self) -> float:
+        """
+        OSQP initial ADMM step, > 0
+        """
+    @rho.setter
+    def rho(self, arg1: float) -> None: ...
+    @property
+    def sqp_iterations(self) -> int:
+        """
+        linearize-condense-solve passes per step, >= 1
+        """
+    @sqp_iterations.setter
+    def sqp_iterations(self, arg0: int) -> None: ...
+    @property
+    def substeps(self) -> int:
+        """
+        RK4 substeps per sample of the prediction model, >= 1
+        """
+    @substeps.setter
+    def substeps(self, arg0: int) -> None: ...
+    @property
+    def terminal_input_weight(self) -> NDArray[np.float64]:
+        """
+        input weight of the terminal LQR, > 0
+        """
+    @terminal_input_weight.setter
+    def terminal_input_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def terminal_lqr(self) -> bool:
+        """
+        terminal weight = LQR cost-to-go about the reference state (True) or the stage weight (False)
+        """
+    @terminal_lqr.setter
+    def terminal_lqr(self, arg0: bool) -> None: ...
+    @property
+    def tip_weight(self) -> NDArray[np.float64]:
+        """
+        Q on the tip error (x, y) [1/m^2], >= 0
+        """
+    @tip_weight.setter
+    def tip_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def u_max(self) -> NDArray[np.float64]:
+        """
+        |u| bound per joint [N m], > 0
+        """
+    @u_max.setter
+    def u_max(self, arg1: ArrayLike) -> None: ...
+    @property
+    def warm_start(self) -> bool:
+        """
+        warm start OSQP from the shifted plan
+        """
+    @warm_start.setter
+    def warm_start(self, arg1: bool) -> None: ...
+
+class Controller:
+    """
+    Learning-based MPC of the flexible arm (nominal MPC when lstm is None): condensed du-QP, real-time iteration, one persistent OSQP workspace.
+    """
+    def __init__(self, *, nominal: FlexibleArm, settings: MpcSettings = ..., lstm: ArrayLike = None) -> None: ...
+    def last_qp(
+        self,
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+    ]:
+        """
+        (P, q, A, l, u, solution) of the last QP: min 1/2 x'Px + q'x s.t. l <= A x <= u (dense numpy arrays).
+        """
+    def reset(self, x0: ArrayLike, u_prev: ArrayLike) -> None:
+        """
+        Start a run at state x0 (nx,) with previous input u_prev (2,).
+        """
+    def step(self, x: ArrayLike, ref: ArrayLike) -> NDArray[np.float64]:
+        """
+        Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m].
+        """
+    @property
+    def info(self) -> dict:
+        """
+        dict: status, solved, fallback, solver_status, qp_iterations, riccati_iterations, cost, time_*_us (lstm, condense, qp, total), planned_u (H, 2), predicted_tip (H, 2)
+        """
+    @property
+    def nominal(self) -> FlexibleArm:
+        """
+        a copy of the nominal model
+        """
+    @property
+    def settings(self) -> MpcSettings:
+        """
+        a copy of the settings
+        """
