@@ -244,8 +244,13 @@ def test_lbmpc_runs_with_an_lstm_and_reports_its_time(arm):
         lstm = random_lstm(arm, feature_set=features, nominal_fingerprint=fingerprint)
         assert lstm.n_in == (2 * arm.nx + 2 if features == "state" else arm.nx + 2)
         controller = lbmpc.Controller(nominal=arm, settings=lbmpc.MpcSettings(horizon=10), lstm=lstm)
-        x, inputs = run_steps(controller, arm, 5, swing_reference)
+        _, inputs = run_steps(controller, arm, 5, swing_reference)
         assert np.all(np.isfinite(inputs)) and controller.info["time_lstm_us"] > 0.0
+        # The residual enters the prediction: the same first step without the LSTM predicts another tip path.
+        nominal = lbmpc.Controller(nominal=arm, settings=lbmpc.MpcSettings(horizon=10))
+        run_steps(controller, arm, 1, swing_reference)
+        run_steps(nominal, arm, 1, swing_reference)
+        assert np.abs(controller.info["predicted_tip"] - nominal.info["predicted_tip"]).max() > 1e-6
 
 
 def test_controller_rejects_an_lstm_that_does_not_fit(arm):
