@@ -323,6 +323,10 @@ def train(
 # ---- configuration and the Fig. 5 job ---------------------------------------------------------------------------
 
 
+# Tables of a config file that belong to `lbmpc reproduce`, not to the fit (see lbmpc.experiments).
+OTHER_COMMAND_TABLES = ("mpc", "feedback", "experiment")
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Every setting of `fit`; the defaults are the paper's values (configs/paper.toml holds the same)."""
@@ -349,6 +353,7 @@ class FitConfig:
     epochs: int = 6
     batch_size: int = 64
     device: str = "cpu"
+    threads: int = 1  # torch CPU threads for training (0: PyTorch's default; 1: no stalls on shared cores)
     seed: int = 0  # perturbation signs, torque noise, weight init, dropout, batch order
 
     def __post_init__(self) -> None:
@@ -377,6 +382,7 @@ class FitConfig:
             ("lr", 0.0 < self.lr < math.inf, "> 0"),
             ("epochs", 1 <= self.epochs <= 10000, "1..10000"),
             ("batch_size", 1 <= self.batch_size <= 1_000_000, "1..1000000"),
+            ("threads", 0 <= self.threads <= 1024, "0..1024"),
             ("seed", self.seed >= 0, ">= 0"),
         ]
         for name, ok, allowed in checks:
@@ -394,6 +400,8 @@ class FitConfig:
         values: dict[str, Any] = {}
         known = {f.name for f in fields(cls)}
         for table, entries in document.items():
+            if table in OTHER_COMMAND_TABLES:
+                continue
             if table not in ("plant", "data", "model", "training") or not isinstance(entries, dict):
                 raise ValueError(f"{path}: unknown table [{table}] (expected plant, data, model, training)")
             for key, value in entries.items():
@@ -420,7 +428,10 @@ def state_layout(n_modes: int) -> list[str]:
 
 
 def residual_metrics(actual: np.ndarray, predicted: np.ndarray) -> dict[str, list[float]]:
-    """Per component: RMSE of the prediction, RMSE of predicting zero (the nominal model alone), and R^2."""
+    """Per component: RMSE of the prediction, RMSE of predicting zero (the nominal model alone), and R^2.
+
+    ``fit`` reports them against the measured residual (noise included) and against its noise-free part
+    ``f_actual(x, u) - f_nom(x, u)`` at the measured states, the part a predictor can learn."""
     error = predicted - actual
     ss_res = np.sum(error**2, axis=0)
     ss_tot = np.sum((actual - actual.mean(axis=0)) ** 2, axis=0)
@@ -452,14 +463,23 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     n = round(c.duration / c.dt)
     sim = simulate(plant, np.zeros(plant.nx), paper_excitation(n, c.dt, c.amplitude, c.omega), progress=progress)
     dx = residuals(FlexibleArm(nominal_params), sim.x, sim.u, c.dt, c.substeps)
+    # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the torque noise.
+    noise_free = dx - residuals(plant.arm, sim.x, sim.u, c.dt, c.substeps)
     features, targets = feature_rows(c.feature_set, sim.x, sim.u, dx)
     data = split_windows(features, targets, c.window, c.train_fraction)
 
+    threads = torch.get_num_threads()
+    if c.threads:
+        torch.set_num_threads(c.threads)
     torch.manual_seed(c.seed)
     model = ResidualLSTM(features.shape[1], targets.shape[1], hidden=c.hidden, layers=c.layers, dropout=c.dropout)
-    history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed, device=c.device,
-                    progress=progress)  # fmt: skip
+    try:
+        history = train(model, data, lr=c.lr, epochs=c.epochs, batch_size=c.batch_size, seed=c.seed,
+                        device=c.device, progress=progress)  # fmt: skip
+    finally:
+        torch.set_num_threads(threads)
     predicted = predict_raw(model, data.norm, data.test_windows)
+    test_noise_free = noise_free[data.test_time_index - 1]  # row j of dx is dx_{j+1}
     layout = state_layout(c.n_modes)
     metrics = {
         "config": asdict(c),
@@ -471,6 +491,7 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
         "n_test_windows": int(data.test_windows.shape[0]),
         **history,
         "test": residual_metrics(data.test_targets, predicted),
+        "test_vs_noise_free_residual": residual_metrics(test_noise_free, predicted),
     }
     model_path = export(
         model,
@@ -492,7 +513,7 @@ def fit(config: FitConfig, out_dir: str | os.PathLike, progress: bool = True) ->
     )
     figure_path = plot_residual_fit(
         data.test_time_index * c.dt, data.test_targets, predicted, layout, out / "fig5_residuals.png",
-        title=f"residual fit on the test data, uncertainty {c.uncertainty}",
+        title=f"residual fit on the test data, uncertainty {c.uncertainty}", noise_free=test_noise_free,
     )  # fmt: skip
     wall = time.perf_counter() - start
     metrics["wall_time_s"] = wall

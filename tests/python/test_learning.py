@@ -28,6 +28,15 @@ from lbmpc.learning import (
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # Tiny models train faster on one thread, and two spinning threads stall badly on a busy 2-vCPU machine.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 class DoublingArm:
     """A fake nominal model: f(x, u) = 2 x + sum(u)."""
 
@@ -197,7 +206,7 @@ def test_config_rejects_bad_values(tmp_path):
         FitConfig.from_toml(tmp_path / "c.toml")
 
 
-TINY = ["--hidden", "16", "--epochs", "2", "--duration", "12", "--batch-size", "128", "--quiet"]
+TINY = ["--hidden", "16", "--epochs", "2", "--duration", "8", "--batch-size", "128", "--quiet"]
 
 
 def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
@@ -279,3 +288,17 @@ def test_fit_command_unknown_option_exits_2_without_traceback(tmp_path):
     )  # fmt: skip
     assert run.returncode == 2
     assert "--bogus" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_without_noise_the_noise_free_residual_is_the_measured_one(tmp_path):
+    from lbmpc.learning import fit
+
+    result = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256, noise_variance=0.0), tmp_path, False)
+    m = result.metrics
+    np.testing.assert_allclose(m["test_vs_noise_free_residual"]["rmse"], m["test"]["rmse"], rtol=1e-12)
+    noisy = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256), tmp_path / "noisy", False).metrics
+    # with noise, the measured residual carries the unpredictable noise on top of the noise-free one
+    assert np.all(
+        np.array(noisy["test"]["rmse_zero_prediction"])
+        > np.array(noisy["test_vs_noise_free_residual"]["rmse_zero_prediction"])
+    )
