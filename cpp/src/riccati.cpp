@@ -8,7 +8,7 @@
 namespace lbmpc {
 
 RiccatiSolver::RiccatiSolver(int nx, int nu, int max_iterations, double tolerance)
-    : nx_(nx), nu_(nu), max_iterations_(max_iterations), tolerance_(tolerance) {
+    : nx_(nx), nu_(nu), max_iterations_(max_iterations), tolerance_(tolerance), lu_(nx), r_factor_(nu) {
   if (nx < 1 || nu < 1 || max_iterations < 1 || !(tolerance > 0.0)) {
     throw std::invalid_argument("RiccatiSolver: need nx, nu, max_iterations >= 1 and tolerance > 0, got nx=" +
                                 std::to_string(nx) + ", nu=" + std::to_string(nu));
@@ -17,8 +17,6 @@ RiccatiSolver::RiccatiSolver(int nx, int nu, int max_iterations, double toleranc
     *m = Eigen::MatrixXd::Zero(nx, nx);
   }
   R_inv_Bt_ = Eigen::MatrixXd::Zero(nu, nx);
-  lu_ = Eigen::PartialPivLU<Eigen::MatrixXd>(nx);
-  r_factor_ = Eigen::LLT<Eigen::MatrixXd>(nu);
 }
 
 bool RiccatiSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen::Ref<const Eigen::MatrixXd>& B,
