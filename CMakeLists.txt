@@ -25,6 +25,10 @@ if(LBMPC_NATIVE)
   # Eigen's vectorized kernels are instantiated with -march=native; fixed in GCC 13.
   if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
     add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-maybe-uninitialized>)
+    if(LBMPC_SANITIZE)
+      # Under the sanitizers the same false positive surfaces as -Wuninitialized (on `__m512d __Y = __Y;`).
+      add_compile_options($<$<COMPILE_LANGUAGE:CXX>:-Wno-uninitialized>)
+    endif()
   endif()
 endif()
 
