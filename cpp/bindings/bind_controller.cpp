@@ -139,18 +139,31 @@ void bind_controller(py::module_& m) {
           py::arg("x0"), py::arg("u_prev"), "Start a run at state x0 (nx,) with previous input u_prev (2,).")
       .def(
           "step",
-          [](Controller& c, const py::object& x, const py::object& ref) {
-            const Eigen::VectorXd xv = to_vector(x, "x", c.nominal().nx());
-            const Eigen::MatrixXd refm = to_matrix(ref, "ref", c.settings().horizon, 2);
+          [](Controller& c, const py::object& x, const py::object& ref, const py::object& state_ref,
+             const py::object& input_ref) {
+            const int horizon = c.settings().horizon, nx = c.nominal().nx();
+            const Eigen::VectorXd xv = to_vector(x, "x", nx);
+            const Eigen::MatrixXd refm = to_matrix(ref, "ref", horizon, 2);
+            if (state_ref.is_none() != input_ref.is_none()) {
+              throw py::value_error("Controller.step: give state_ref and input_ref together (both or neither), got " +
+                                    std::string(state_ref.is_none() ? "only input_ref" : "only state_ref"));
+            }
             Eigen::Vector2d u;
-            {
+            if (state_ref.is_none()) {
               py::gil_scoped_release release;
               u = c.step(xv, refm);
+            } else {
+              const Eigen::MatrixXd states = to_matrix(state_ref, "state_ref", horizon, nx);
+              const Eigen::MatrixXd inputs = to_matrix(input_ref, "input_ref", horizon, 2);
+              py::gil_scoped_release release;
+              u = c.step(xv, refm, states, inputs);
             }
             return u;
           },
-          py::arg("x"), py::arg("ref"),
-          "Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m].")
+          py::arg("x"), py::arg("ref"), py::arg("state_ref") = py::none(), py::arg("input_ref") = py::none(),
+          "Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m]; "
+          "optionally a consistent reference: state_ref (H, nx), states of samples k+1 .. k+H, and input_ref (H, 2), "
+          "inputs u_k .. u_{k+H-1} [N m] (see lbmpc.feasible_reference.feasible_reference).")
       .def_property_readonly(
           "info", [](const Controller& c) { return info_dict(c.info()); },
           "dict: status, solved, fallback, solver_status, qp_iterations, riccati_iterations, cost, time_*_us "

@@ -34,7 +34,8 @@ CondenserCost::CondenserCost(int nx, int nu, int horizon)
       tip_weight(Eigen::Matrix2d::Identity()),
       state_weight(Eigen::VectorXd::Zero(nx)),
       terminal_weight(Eigen::MatrixXd::Zero(nx, nx)),
-      du_weight(Eigen::VectorXd::Ones(nu)) {
+      du_weight(Eigen::VectorXd::Ones(nu)),
+      du_ref(Eigen::MatrixXd::Zero(nu, horizon)) {
   require_sizes(nx, nu, horizon);
 }
 
@@ -143,6 +144,12 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
   for (int a = H - 2; a >= 0; --a) P_.middleRows(a * nu, nu) += P_.middleRows((a + 1) * nu, nu);
   for (int b = H - 2; b >= 0; --b) P_.middleCols(b * nu, nu) += P_.middleCols((b + 1) * nu, nu);
   for (int l = 0; l < H; ++l) P_.diagonal().segment(l * nu, nu) += 2.0 * cost.du_weight;
+
+  // |du_l - dr_l|^2_R = |du_l|^2_R - 2 dr_l' R du_l + |dr_l|^2_R.
+  for (int l = 0; l < H; ++l) {
+    q_.segment(l * nu, nu) -= 2.0 * cost.du_weight.cwiseProduct(cost.du_ref.col(l));
+    constant_ += cost.du_ref.col(l).dot(cost.du_weight.cwiseProduct(cost.du_ref.col(l)));
+  }
 }
 
 void Condenser::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev,

@@ -106,6 +106,7 @@ Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings,
   lqr_weighted_jacobian_ = Eigen::MatrixXd::Zero(2, nx_);
   lqr_state_ = Eigen::VectorXd::Zero(nx_);
   lqr_next_ = Eigen::VectorXd::Zero(nx_);
+  lqr_input_.setZero();
   info_.planned_u = Eigen::MatrixXd::Zero(horizon_, nu_);
   info_.predicted_tip = Eigen::MatrixXd::Zero(horizon_, 2);
 }
@@ -143,7 +144,22 @@ void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen:
   info_.predicted_tip = Eigen::MatrixXd::Zero(horizon_, 2);
 }
 
-void Controller::build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref) {
+void Controller::build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                                 const Eigen::Ref<const Eigen::MatrixXd>* state_ref,
+                                 const Eigen::Ref<const Eigen::MatrixXd>* input_ref) {
+  cost_.tip_ref = ref.transpose();
+  has_input_ref_ = input_ref != nullptr;
+  if (input_ref) {
+    cost_.du_ref.col(0) = input_ref->row(0).transpose() - u_prev_;
+    for (int l = 1; l < horizon_; ++l) cost_.du_ref.col(l) = (input_ref->row(l) - input_ref->row(l - 1)).transpose();
+    lqr_input_ = input_ref->row(horizon_ - 1).transpose();
+  } else {
+    cost_.du_ref.setZero();
+  }
+  if (state_ref) {
+    cost_.state_ref = state_ref->transpose();
+    return;
+  }
   const double L1 = arm_.params().L1, L2 = arm_.params().L2, dt = settings_.dt;
   const int nq = arm_.nq();
   Eigen::Vector2d near = x.head(2);
@@ -153,7 +169,6 @@ void Controller::build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, con
     reference_angles_(0, l) = near(0);  // element-wise: GCC 12 -Warray-bounds false positive on a vector copy
     reference_angles_(1, l) = near(1);
   }
-  cost_.tip_ref = ref.transpose();
   cost_.state_ref.setZero();
   for (int l = 0; l < horizon_; ++l) {
     cost_.state_ref.col(l).head(2) = reference_angles_.col(l);
@@ -191,7 +206,8 @@ void Controller::compute_terminal_cost() {
   // LQR of the nominal model linearized about the reference state at the end of the horizon, with the stage
   // weights (tip error through the tip Jacobian there, plus W) and the terminal input weight.
   lqr_state_ = cost_.state_ref.col(horizon_ - 1);
-  arm_.linearize_into(lqr_state_, plan_u_.col(horizon_ - 1), settings_.dt, settings_.substeps, lqr_next_, lqr_A_,
+  if (!has_input_ref_) lqr_input_ = plan_u_.col(horizon_ - 1);
+  arm_.linearize_into(lqr_state_, lqr_input_, settings_.dt, settings_.substeps, lqr_next_, lqr_A_,
                       lqr_B_, ws_);
   arm_.tip_jacobian_into(lqr_state_, lqr_tip_jacobian_);
   lqr_weighted_jacobian_.noalias() = cost_.tip_weight * lqr_tip_jacobian_;
@@ -220,6 +236,20 @@ void Controller::project_first_move() {
 
 const Eigen::Vector2d& Controller::step(const Eigen::Ref<const Eigen::VectorXd>& x,
                                         const Eigen::Ref<const Eigen::MatrixXd>& ref) {
+  return step_with(x, ref, nullptr, nullptr);
+}
+
+const Eigen::Vector2d& Controller::step(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                        const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                                        const Eigen::Ref<const Eigen::MatrixXd>& state_ref,
+                                        const Eigen::Ref<const Eigen::MatrixXd>& input_ref) {
+  return step_with(x, ref, &state_ref, &input_ref);
+}
+
+const Eigen::Vector2d& Controller::step_with(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                             const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                                             const Eigen::Ref<const Eigen::MatrixXd>* state_ref,
+                                             const Eigen::Ref<const Eigen::MatrixXd>* input_ref) {
   const auto step_start = Clock::now();
   if (!is_reset_) throw std::logic_error("Controller.step: call reset(x0, u_prev) first");
   if (x.size() != nx_) {
@@ -232,6 +262,22 @@ const Eigen::Vector2d& Controller::step(const Eigen::Ref<const Eigen::VectorXd>&
   }
   require_finite(x, "x");
   require_finite(ref, "ref");
+  if (state_ref) {
+    if (state_ref->rows() != horizon_ || state_ref->cols() != nx_) {
+      throw std::invalid_argument("Controller.step: state_ref must have shape (" + std::to_string(horizon_) + ", " +
+                                  std::to_string(nx_) + "), got (" + std::to_string(state_ref->rows()) + ", " +
+                                  std::to_string(state_ref->cols()) + ")");
+    }
+    require_finite(*state_ref, "state_ref");
+  }
+  if (input_ref) {
+    if (input_ref->rows() != horizon_ || input_ref->cols() != nu_) {
+      throw std::invalid_argument("Controller.step: input_ref must have shape (" + std::to_string(horizon_) +
+                                  ", 2), got (" + std::to_string(input_ref->rows()) + ", " +
+                                  std::to_string(input_ref->cols()) + ")");
+    }
+    require_finite(*input_ref, "input_ref");
+  }
 
   double lstm_seconds = 0.0, condense_seconds = 0.0, qp_seconds = 0.0;
   if (predictor_) {
@@ -251,7 +297,7 @@ const Eigen::Vector2d& Controller::step(const Eigen::Ref<const Eigen::VectorXd>&
   for (int pass = 0; pass < settings_.sqp_iterations; ++pass) {
     const auto condense_start = Clock::now();
     double pass_lstm_seconds = 0.0;
-    if (pass == 0) build_reference(x, ref);
+    if (pass == 0) build_reference(x, ref, state_ref, input_ref);
     roll_out(x, pass_lstm_seconds);
     if (pass == 0) compute_terminal_cost();
     condenser_.condense(lin_, cost_);

@@ -453,9 +453,11 @@ class Controller:
         """
         Start a run at state x0 (nx,) with previous input u_prev (2,).
         """
-    def step(self, x: ArrayLike, ref: ArrayLike) -> NDArray[np.float64]:
+    def step(
+        self, x: ArrayLike, ref: ArrayLike, state_ref: ArrayLike = None, input_ref: ArrayLike = None
+    ) -> NDArray[np.float64]:
         """
-        Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m].
+        Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m]; optionally a consistent reference: state_ref (H, nx), states of samples k+1 .. k+H, and input_ref (H, 2), inputs u_k .. u_{k+H-1} [N m] (see lbmpc.feasible_reference.feasible_reference).
         """
     @property
     def info(self) -> dict:

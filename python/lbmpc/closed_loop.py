@@ -28,18 +28,30 @@ class Policy(Protocol):
 
 
 class MpcPolicy:
-    """An ``lbmpc.Controller``: at sample k it gets the reference of samples k+1 .. k+H."""
+    """An ``lbmpc.Controller``: at sample k it gets the reference of samples k+1 .. k+H, and, when a
+    ``FeasibleReference`` (``lbmpc.feasible_reference``) is given, its states and inputs over the horizon."""
 
-    def __init__(self, controller, reference: np.ndarray):
+    def __init__(self, controller, reference: np.ndarray, feasible=None):
         self.controller = controller
         self.reference = np.asarray(reference, dtype=float)
         self.horizon = controller.settings.horizon
+        self.feasible = feasible
+        if feasible is not None and len(feasible.states) != len(self.reference):
+            raise ValueError(
+                f"feasible: expected a trajectory of {len(self.reference)} samples (the reference), got"
+                f" {len(feasible.states)}"
+            )
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray) -> None:
         self.controller.reset(x0, u_prev)
 
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]:
-        u = np.array(self.controller.step(x, horizon_window(self.reference, k, self.horizon)))
+        tip_targets = horizon_window(self.reference, k, self.horizon)
+        if self.feasible is None:
+            u = np.array(self.controller.step(x, tip_targets))
+        else:
+            states, inputs = self.feasible.window(k, self.horizon)
+            u = np.array(self.controller.step(x, tip_targets, states, inputs))
         info = self.controller.info
         return u, {"failed": bool(info["fallback"]) or not bool(info["solved"]), "step_us": info["time_total_us"]}
 

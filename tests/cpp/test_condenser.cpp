@@ -41,6 +41,7 @@ struct RandomProblem {
     fill(t);
     cost.terminal_weight = t * t.transpose();
     cost.du_weight << 0.3, 0.7;
+    fill(cost.du_ref);
   }
 
   // Stage-by-stage rollout of the linearized model for the increments dU: states x_1..x_H (nx x H).
@@ -68,7 +69,7 @@ struct RandomProblem {
       J += e.dot(cost.tip_weight * e);
       const Eigen::VectorXd s = states.col(l) - cost.state_ref.col(l);
       J += (l + 1 < H) ? s.dot(cost.state_weight.cwiseProduct(s)) : s.dot(cost.terminal_weight * s);
-      const Eigen::VectorXd du = dU.segment(l * nu, nu);
+      const Eigen::VectorXd du = dU.segment(l * nu, nu) - cost.du_ref.col(l);
       J += du.dot(cost.du_weight.cwiseProduct(du));
     }
     return J;

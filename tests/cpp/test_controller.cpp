@@ -147,6 +147,44 @@ TEST(Controller, SolverFailureAppliesTheShiftedPlanWithinBounds) {
   }
 }
 
+// A motion of the nominal model (smooth inputs from rest) and its tip path: with that motion as state and input
+// reference the plan of zero cost is the motion itself, so on the nominal plant the controller must reproduce it.
+TEST(Controller, ReproducesAFeasibleReferenceOnTheNominalPlant) {
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.modal_weight = 1e3;
+  const int H = settings.horizon, steps = 300, nx = arm.nx();
+  const double dt = settings.dt;
+  Eigen::MatrixXd inputs(steps + H, 2), states(steps + H + 1, nx), tips(steps + H + 1, 2);
+  states.row(0).setZero();
+  for (int k = 0; k < steps + H; ++k) {
+    const double t = k * dt, ramp = 1.0 - std::cos(2.0 * t);
+    inputs.row(k) << 3.0 * ramp * std::sin(1.3 * t), -2.0 * ramp * std::cos(0.7 * t);
+    states.row(k + 1) = arm.step(states.row(k).transpose(), inputs.row(k).transpose(), dt).transpose();
+  }
+  for (int k = 0; k <= steps + H; ++k) tips.row(k) = arm.tip_position(states.row(k).transpose()).transpose();
+
+  Controller controller(arm, settings);
+  Controller rigid(arm, settings);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(nx), x_rigid = x;
+  controller.reset(x, Eigen::Vector2d::Zero());
+  rigid.reset(x, Eigen::Vector2d::Zero());
+  double input_error = 0.0, tip_error = 0.0, rigid_tip_error = 0.0;
+  for (int k = 0; k < steps; ++k) {
+    const Eigen::MatrixXd ref = tips.middleRows(k + 1, H);
+    const Eigen::Vector2d u = controller.step(x, ref, states.middleRows(k + 1, H), inputs.middleRows(k, H));
+    input_error = std::max(input_error, (u - inputs.row(k).transpose()).cwiseAbs().maxCoeff());
+    x = arm.step(x, u, dt);
+    tip_error = std::max(tip_error, (arm.tip_position(x) - tips.row(k + 1).transpose()).norm());
+    x_rigid = arm.step(x_rigid, rigid.step(x_rigid, ref), dt);
+    rigid_tip_error = std::max(rigid_tip_error, (arm.tip_position(x_rigid) - tips.row(k + 1).transpose()).norm());
+  }
+  EXPECT_LE(input_error, 2e-3);  // OSQP solves to its tolerance (measured 4e-4 N m)
+  EXPECT_LE(tip_error, 1e-6);
+  // The same tip path with the rigid inverse kinematics as state reference is followed far less closely.
+  EXPECT_GE(rigid_tip_error, 100.0 * std::max(tip_error, 1e-6));
+}
+
 TEST(Controller, RejectsBadInput) {
   const FlexibleArm arm{ArmParams{}};
   MpcSettings bad;
@@ -173,6 +211,19 @@ TEST(Controller, RejectsBadInput) {
   Eigen::VectorXd x_bad = x;
   x_bad(2) = INFINITY;
   EXPECT_THROW(controller.step(x_bad, Eigen::MatrixXd::Constant(settings.horizon, 2, 1.0)), std::invalid_argument);
+
+  const Eigen::MatrixXd good_ref = Eigen::MatrixXd::Constant(settings.horizon, 2, 1.0);
+  const Eigen::MatrixXd states = Eigen::MatrixXd::Zero(settings.horizon, arm.nx());
+  const Eigen::MatrixXd inputs = Eigen::MatrixXd::Zero(settings.horizon, 2);
+  EXPECT_NO_THROW(controller.step(x, good_ref, states, inputs));
+  EXPECT_THROW(controller.step(x, good_ref, states.leftCols(arm.nx() - 1), inputs), std::invalid_argument);
+  EXPECT_THROW(controller.step(x, good_ref, states, inputs.topRows(settings.horizon - 1)), std::invalid_argument);
+  Eigen::MatrixXd bad_states = states;
+  bad_states(2, 3) = NAN;
+  EXPECT_THROW(controller.step(x, good_ref, bad_states, inputs), std::invalid_argument);
+  Eigen::MatrixXd bad_inputs = inputs;
+  bad_inputs(0, 1) = -INFINITY;
+  EXPECT_THROW(controller.step(x, good_ref, states, bad_inputs), std::invalid_argument);
 }
 
 }  // namespace

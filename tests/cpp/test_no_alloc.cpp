@@ -103,6 +103,9 @@ void run_closed_loop_without_allocation(lbmpc::Controller& controller, int steps
   Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx()), x_next = x;
   Eigen::MatrixXd ref(H, 2);
   Eigen::Vector2d u;
+  // Every other step with a state and input reference (the rest state and zero inputs).
+  const Eigen::MatrixXd state_ref = Eigen::MatrixXd::Zero(H, arm.nx());
+  const Eigen::MatrixXd input_ref = Eigen::MatrixXd::Zero(H, 2);
   controller.reset(x, Eigen::Vector2d::Zero());
   AllocationWatch watch;
   long eigen = 0, heap = 0;
@@ -113,7 +116,7 @@ void run_closed_loop_without_allocation(lbmpc::Controller& controller, int steps
       ref(l, 0) = 1.9 * std::cos(angle);
       ref(l, 1) = 1.9 * std::sin(angle);
     }
-    u = controller.step(x, ref);
+    u = k % 2 ? controller.step(x, ref, state_ref, input_ref) : controller.step(x, ref);
     arm.step_into(x, u, 0.01, 1, x_next, plant_ws);
     x.swap(x_next);
   }

@@ -6,6 +6,7 @@ import pytest
 import scipy.sparse as sp
 
 import lbmpc
+from lbmpc.feasible_reference import feasible_reference
 from lbmpc.reference import circle_reference, horizon_window
 
 
@@ -114,7 +115,7 @@ def test_saturating_closed_loop_keeps_applied_and_planned_inputs_within_bounds(a
     assert hit_u and hit_du
 
 
-def test_nominal_mpc_is_stable_and_tracks_the_default_circle(arm):
+def track_default_circle(arm, feasible=None):
     # Nominal MPC (H = 20, terminal LQR) on the nominal plant without noise, the default 20 s circle.
     reference = circle_reference()
     settings = lbmpc.MpcSettings()
@@ -123,16 +124,34 @@ def test_nominal_mpc_is_stable_and_tracks_the_default_circle(arm):
     controller.reset(x, np.zeros(2))
     errors = []
     for k in range(len(reference) - 1):
-        u = controller.step(x, horizon_window(reference, k, settings.horizon))
+        tips = horizon_window(reference, k, settings.horizon)
+        if feasible is None:
+            u = controller.step(x, tips)
+        else:
+            u = controller.step(x, tips, *feasible.window(k, settings.horizon))
         x = arm.step(x, u, 0.01)
         errors.append(arm.tip_position(x) - reference[k + 1])
         predicted = controller.info["predicted_tip"]
         assert predicted.shape == (settings.horizon, 2) and np.all(np.isfinite(predicted))
-    errors = np.array(errors)
+    return np.array(errors)
+
+
+def test_nominal_mpc_tracks_the_default_circle_within_5_mm_with_the_feasible_reference(arm):
+    # The issue's target: tip RMSE <= 5 mm. The state and input reference from feasible_reference (a motion of the
+    # nominal model, computed offline) tells the 0.2 s horizon how the link must bend; measured 0.03 mm.
+    errors = track_default_circle(arm, feasible_reference(arm, circle_reference()))
     rmse = np.sqrt(np.mean(np.sum(errors**2, axis=1)))
-    # Measured 56 mm (the 5 mm goal of the issue is NOT met at H = 20; see docs/results.md).
-    assert rmse < 0.065
-    assert np.abs(errors[-100:]).max() < 0.05  # settles back near the end point at rest
+    assert rmse <= 0.005
+    assert rmse < 1e-3
+
+
+def test_nominal_mpc_with_only_the_rigid_reference_tracks_the_circle_far_worse(arm):
+    # Documents why the feasible reference exists: the rigid inverse kinematics (modes at rest) is not a motion of
+    # this arm (first mode 0.56 rad/s); measured 56 mm, still stable and at rest near the end.
+    errors = track_default_circle(arm)
+    rmse = np.sqrt(np.mean(np.sum(errors**2, axis=1)))
+    assert 0.02 < rmse < 0.065
+    assert np.abs(errors[-100:]).max() < 0.05
 
 
 def test_forced_solver_failure_applies_the_shifted_plan_and_says_so(arm):
@@ -208,6 +227,18 @@ def test_controller_rejects_bad_input(arm):
         controller.step(bad_x, ref)
     u = controller.step(x, ref)
     assert u.shape == (2,) and np.all(np.isfinite(u))
+    states, inputs = np.zeros((6, arm.nx)), np.zeros((6, 2))
+    assert np.all(np.isfinite(controller.step(x, ref, states, inputs)))
+    with pytest.raises(ValueError, match=rf"state_ref: expected shape \(6, {arm.nx}\)"):
+        controller.step(x, ref, states[:, :-1], inputs)
+    with pytest.raises(ValueError, match=r"input_ref: expected shape \(6, 2\)"):
+        controller.step(x, ref, states, inputs[:4])
+    with pytest.raises(ValueError, match="together"):
+        controller.step(x, ref, states)
+    bad_states = states.copy()
+    bad_states[1, 1] = np.nan
+    with pytest.raises(ValueError, match="state_ref"):
+        controller.step(x, ref, bad_states, inputs)
 
 
 def test_reference_circle_starts_and_ends_at_rest_on_the_outer_edge():

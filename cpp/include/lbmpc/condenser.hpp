@@ -23,7 +23,8 @@ struct LinearizedPrediction {
 };
 
 /// Targets and weights of the cost
-///   J = sum_{l=1..H} |tip_l - r_l|^2_Q + sum_{l=1..H-1} |x_l - xr_l|^2_W + |x_H - xr_H|^2_T + sum_l |du_l|^2_R.
+///   J = sum_{l=1..H} |tip_l - r_l|^2_Q + sum_{l=1..H-1} |x_l - xr_l|^2_W + |x_H - xr_H|^2_T
+///       + sum_{l=0..H-1} |du_l - dr_l|^2_R.
 struct CondenserCost {
   CondenserCost(int nx, int nu, int horizon);
 
@@ -33,6 +34,7 @@ struct CondenserCost {
   Eigen::VectorXd state_weight;  ///< diag(W), nx, >= 0 (stages 1..H-1)
   Eigen::MatrixXd terminal_weight;  ///< T, nx x nx symmetric PSD (stage H), e.g. an LQR cost-to-go
   Eigen::VectorXd du_weight;     ///< diag(R), nu, > 0 [1/(N m)^2]
+  Eigen::MatrixXd du_ref;        ///< nu x H: increment reference dr_0 .. dr_{H-1} [N m] (zero: plain du penalty)
 };
 
 /// Condensing of the linearized prediction into a dense QP in dU = [du_0 .. du_{H-1}] (n = nu H variables):

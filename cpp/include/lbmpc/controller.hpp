@@ -12,9 +12,11 @@
 namespace lbmpc {
 
 /// Settings of the MPC. Weights are diagonal; the cost is
-///   sum_{l=1..H} |tip_l - r_l|^2_Q + sum_{l=1..H-1} |x_l - xr_l|^2_W + |x_H - xr_H|^2_T + sum_{l=0..H-1} |du_l|^2_R
-/// with xr the rigid inverse kinematics of the tip reference (joint angles and rates, modes at rest) and T the
-/// LQR cost-to-go of the nominal model linearized about xr_H (terminal_lqr) or W itself.
+///   sum_{l=1..H} |tip_l - r_l|^2_Q + sum_{l=1..H-1} |x_l - xr_l|^2_W + |x_H - xr_H|^2_T
+///   + sum_{l=0..H-1} |du_l - dr_l|^2_R
+/// with xr the rigid inverse kinematics of the tip reference (joint angles and rates, modes at rest) and dr = 0, or
+/// a state and input reference given to step(); T the LQR cost-to-go of the nominal model linearized about xr_H
+/// (terminal_lqr) or W itself.
 struct MpcSettings {
   int horizon = 20;                     ///< H, samples, >= 1
   double dt = 0.01;                     ///< sampling time [s], > 0
@@ -85,13 +87,26 @@ class Controller {
   /// sample k+l+1 [m]). Returns the input to apply, within the exact u and du bounds. Throws
   /// std::invalid_argument for wrong sizes or non-finite values.
   const Eigen::Vector2d& step(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref);
+  /// The same step with a dynamically consistent reference along the horizon (e.g. from Python's
+  /// lbmpc.feasible_reference, a trajectory of the nominal model whose tip follows ref): state_ref (H x nx, row l: the
+  /// state at sample k+l+1) replaces the rigid inverse kinematics as xr in the W and terminal terms (the modes
+  /// included); input_ref (H x 2, row l: u_{k+l} [N m]) sets the increment reference dr_0 = input_ref_0 - u_prev,
+  /// dr_l = input_ref_l - input_ref_{l-1} and the input at which the terminal LQR is linearized.
+  const Eigen::Vector2d& step(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                              const Eigen::Ref<const Eigen::MatrixXd>& state_ref,
+                              const Eigen::Ref<const Eigen::MatrixXd>& input_ref);
 
   const StepInfo& info() const { return info_; }
   /// Copy of the last QP (allocates; not for the loop).
   QpSnapshot last_qp() const;
 
  private:
-  void build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref);
+  const Eigen::Vector2d& step_with(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                                   const Eigen::Ref<const Eigen::MatrixXd>* state_ref,
+                                   const Eigen::Ref<const Eigen::MatrixXd>* input_ref);
+  void build_reference(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::MatrixXd>& ref,
+                       const Eigen::Ref<const Eigen::MatrixXd>* state_ref,
+                       const Eigen::Ref<const Eigen::MatrixXd>* input_ref);
   void roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& lstm_seconds);
   void compute_terminal_cost();
   void project_first_move();
@@ -121,6 +136,8 @@ class Controller {
   Eigen::MatrixXd reference_angles_;    // 2 x H
   Eigen::MatrixXd lqr_A_, lqr_B_, lqr_Q_, lqr_R_, lqr_tip_jacobian_, lqr_weighted_jacobian_;
   Eigen::VectorXd lqr_state_, lqr_next_;
+  Eigen::Vector2d lqr_input_;           // input at which the terminal LQR is linearized [N m]
+  bool has_input_ref_ = false;          // this step has an input reference
   bool has_previous_ = false;
   bool is_reset_ = false;
   StepInfo info_;
