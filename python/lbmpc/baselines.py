@@ -78,14 +78,31 @@ def rigid_feedforward(
 
 
 class FeedbackController:
-    """Feedforward + gain-scheduled LQR, saturated to the u and du bounds. ``step(x, k)`` returns u_k."""
+    """Feedforward + gain-scheduled LQR, saturated to the u and du bounds. ``step(x, k)`` returns u_k.
 
-    def __init__(self, nominal: FlexibleArm, tip_reference: np.ndarray, settings: FeedbackSettings | None = None):
+    The feedforward and reference states are the rigid ones (``rigid_feedforward``, the paper's decoupled design),
+    or, given ``feasible`` (an ``lbmpc.feasible_reference.FeasibleReference`` of the same path), its inputs and
+    states (modes included)."""
+
+    def __init__(
+        self,
+        nominal: FlexibleArm,
+        tip_reference: np.ndarray,
+        settings: FeedbackSettings | None = None,
+        feasible=None,
+    ):
         self.arm = nominal
         self.settings = settings or FeedbackSettings()
         self.settings.validate()
         s = self.settings
-        self.reference_states, self.feedforward = rigid_feedforward(nominal, tip_reference, s.dt, s.elbow_sign)
+        if feasible is None:
+            self.reference_states, self.feedforward = rigid_feedforward(nominal, tip_reference, s.dt, s.elbow_sign)
+        else:
+            if len(feasible.states) != len(tip_reference):
+                raise ValueError(
+                    f"feasible: expected {len(tip_reference)} samples (the tip reference), got {len(feasible.states)}"
+                )
+            self.reference_states, self.feedforward = feasible.states, feasible.inputs
         self._gain = np.zeros((2, nominal.nx + 2))
         self.reset(np.zeros(2))
 

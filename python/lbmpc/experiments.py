@@ -4,9 +4,10 @@ For each level and seed: the actual plant (nominal parameters perturbed by ``lev
 data set and LSTM (``lbmpc.learning.fit``), then LB-MPC (nominal model + that LSTM), nominal MPC (same settings, no
 LSTM) and the decoupled feedback baseline, each run for ``duration`` seconds on the actual plant with torque noise,
 the same noise sequence for all three, on the default circle and on the held-out lemniscate (never used to tune
-anything). Both MPCs get the same state and input reference along each trajectory: by default the
-``feasible_reference`` of the nominal model (computed once, offline), or the rigid inverse kinematics
-(``mpc_reference = "rigid"``, modes at rest). Metrics: tip RMSE of eq. (26) in x, y and combined, and the input and
+anything). The three controllers get the same state and input reference along each trajectory: by default the
+``feasible_reference`` of the nominal model (computed once, offline; the MPCs' state and increment reference, the
+feedback baseline's feedforward and LQR set point), or the rigid inverse kinematics and rigid inverse dynamics
+(``reference = "rigid"``, modes at rest; the paper's decoupled design). Metrics: tip RMSE of eq. (26) in x, y and combined, and the input and
 timing statistics.
 """
 
@@ -44,7 +45,7 @@ class ExperimentConfig:
     circle_radius: float = 0.2  # default trajectory [m]
     lemniscate_depth: float = 0.25  # held-out trajectory: inward extent [m]
     lemniscate_width: float = 0.12  # held-out trajectory: lateral extent [m]
-    mpc_reference: str = "feasible"  # state reference of both MPCs: "feasible" (feasible_reference) or "rigid" IK
+    reference: str = "feasible"  # state/input reference of all three controllers: "feasible" or "rigid"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "levels", tuple(float(v) for v in self.levels))
@@ -61,8 +62,8 @@ class ExperimentConfig:
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
-        if self.mpc_reference not in ("feasible", "rigid"):
-            raise ValueError(f"mpc_reference: expected 'feasible' or 'rigid', got {self.mpc_reference!r}")
+        if self.reference not in ("feasible", "rigid"):
+            raise ValueError(f"reference: expected 'feasible' or 'rigid', got {self.reference!r}")
         if not self.noise_variance >= 0.0:
             raise ValueError(f"noise_variance: expected a value >= 0, got {self.noise_variance!r}")
 
@@ -179,23 +180,23 @@ def run_level_seed(config: ReproduceConfig, level: float, seed: int, out_dir: Pa
     e = config.experiment
     runs: dict = {}
     for name, reference in trajectories(config, nominal_params.L1, nominal_params.L2).items():
-        mpc_reference, feasible = reference, None
-        if e.mpc_reference == "feasible":
+        used_reference, feasible = reference, None
+        if e.reference == "feasible":
             # Over the samples the run uses (its steps plus one horizon) and 2 s more, so that the end of the
             # optimized motion (brought to rest) does not shape the part the controllers see.
             used = min(
                 len(reference),
                 round(e.run_time / fit_config.dt) + mpc_settings.horizon + round(2.0 / fit_config.dt) + 1,
             )
-            mpc_reference = reference[:used]
+            used_reference = reference[:used]
             feasible = feasible_reference(
-                nominal, mpc_reference, fit_config.dt, substeps=mpc_settings.substeps, u_max=mpc_settings.u_max,
+                nominal, used_reference, fit_config.dt, substeps=mpc_settings.substeps, u_max=mpc_settings.u_max,
                 du_max=mpc_settings.du_max,
             )  # fmt: skip
         policies = {
-            "lbmpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings, lstm=lstm), mpc_reference, feasible),
-            "mpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings), mpc_reference, feasible),
-            "feedback": FeedbackPolicy(FeedbackController(nominal, reference, feedback_settings)),
+            "lbmpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings, lstm=lstm), used_reference, feasible),
+            "mpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings), used_reference, feasible),
+            "feedback": FeedbackPolicy(FeedbackController(nominal, used_reference, feedback_settings, feasible)),
         }
         runs[name] = {}
         for controller, policy in policies.items():

@@ -5,6 +5,7 @@ import pytest
 
 import lbmpc
 from lbmpc.baselines import FeedbackController, FeedbackSettings, rigid_feedforward, saturate
+from lbmpc.feasible_reference import feasible_reference
 from lbmpc.kinematics import joint_trajectory, rigid_forward_kinematics, rigid_inverse_kinematics
 
 L1, L2 = 0.3, 1.7
@@ -75,10 +76,10 @@ def test_feedforward_drives_a_stiff_arm_along_the_reference_open_loop():
     assert worst < 2e-3  # metres, after 10 s open loop
 
 
-def test_feedback_baseline_tracks_the_circle_on_the_nominal_plant():
+def track_circle_on_the_nominal_plant(feasible=None):
     arm = lbmpc.FlexibleArm(lbmpc.ArmParams())
     ref = circle()
-    controller = FeedbackController(arm, ref)
+    controller = FeedbackController(arm, ref, feasible=feasible(arm, ref) if feasible else None)
     x = np.zeros(arm.nx)
     u_prev = np.zeros(2)
     errors = []
@@ -88,10 +89,22 @@ def test_feedback_baseline_tracks_the_circle_on_the_nominal_plant():
         u_prev = u
         x = arm.step(x, u, 0.01)
         errors.append(arm.tip_position(x) - ref[k + 1])
-    rmse = np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
+    return np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
+
+
+def test_feedback_baseline_tracks_the_circle_on_the_nominal_plant():
     # The rigid feedforward ignores the quasi-static deflection of this very flexible link (first mode
     # 0.56 rad/s): 48 mm measured; the bound leaves room for platform rounding only.
-    assert rmse < 0.06
+    assert track_circle_on_the_nominal_plant() < 0.06
+
+
+def test_feedback_with_the_feasible_feedforward_follows_the_circle_exactly_on_the_nominal_plant():
+    # The feasible reference is a motion of the nominal model: its inputs as feedforward reproduce it (0.04 mm).
+    assert track_circle_on_the_nominal_plant(feasible_reference) < 1e-3
+    arm = lbmpc.FlexibleArm(lbmpc.ArmParams())
+    short = feasible_reference(arm, circle()[:300])
+    with pytest.raises(ValueError, match="feasible: expected 2001 samples"):
+        FeedbackController(arm, circle(), feasible=short)
 
 
 def test_feedback_settings_are_validated():

@@ -96,7 +96,7 @@ def test_bad_cli_input_exits_2_with_a_message_and_no_traceback(arguments, messag
         ("[mpc]\nno_such_weight = 1.0", "no_such_weight"),
         ("[mpc]\nhorizon = 0", "horizon"),
         ("[experiment]\nlevels = [1.5]", "levels"),
-        ('[experiment]\nmpc_reference = "ideal"', "mpc_reference"),
+        ('[experiment]\nreference = "ideal"', "reference: expected"),
         ("[feedback]\nq_tip = -1.0", "q_tip"),
         ("[training]\nepochs = 0", "epochs"),
     ],
