@@ -7,8 +7,8 @@ the same noise sequence for all three, on the default circle and on the held-out
 anything). The three controllers get the same state and input reference along each trajectory: by default the
 ``feasible_reference`` of the nominal model (computed once, offline; the MPCs' state and increment reference, the
 feedback baseline's feedforward and LQR set point), or the rigid inverse kinematics and rigid inverse dynamics
-(``reference = "rigid"``, modes at rest; the paper's decoupled design). Metrics: tip RMSE of eq. (26) in x, y and combined, and the input and
-timing statistics.
+(``reference = "rigid"``, modes at rest; the paper's decoupled design). Metrics: tip RMSE of eq. (26) in x, y and
+combined, and the input and timing statistics.
 """
 
 from __future__ import annotations
