@@ -5,7 +5,9 @@
 // weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. The outputs of a
 // random LSTM are scaled by 1e-6 before they enter the prediction (its random normalization would otherwise
 // add residuals of order one per sample and derail the task); the LSTM work per step is unchanged.
-// Usage: step_latency [N steps, default 2000] [--model FILE]. Prints JSON: p50, p99, max per part.
+// Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
+// horizon instead of all three, --only one controller (nominal, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
+// Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -135,19 +137,30 @@ void print_result(const std::string& name, int horizon, const RunResult& r, doub
 
 int main(int argc, char** argv) {
   int steps = 2000;
-  std::string model_path;
+  std::string model_path, only;
+  std::vector<int> horizons{10, 20, 50};
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
-      std::printf("usage: step_latency [N steps, default 2000] [--model FILE]\n");
+      std::printf("usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]\n");
       return 0;
     }
-    if (arg == "--model") {
+    if (arg == "--model" || arg == "--horizon" || arg == "--only") {
       if (i + 1 >= argc) {
-        std::fprintf(stderr, "step_latency: --model needs a file\n");
+        std::fprintf(stderr, "step_latency: %s needs a value\n", arg.c_str());
         return 2;
       }
-      model_path = argv[++i];
+      const std::string value = argv[++i];
+      if (arg == "--model") model_path = value;
+      if (arg == "--only") only = value;
+      if (arg == "--horizon") {
+        const int horizon = std::atoi(value.c_str());
+        if (horizon < 1) {
+          std::fprintf(stderr, "step_latency: --horizon must be an integer >= 1, got '%s'\n", value.c_str());
+          return 2;
+        }
+        horizons = {horizon};
+      }
       continue;
     }
     steps = std::atoi(argv[i]);
@@ -157,7 +170,6 @@ int main(int argc, char** argv) {
     }
   }
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
-  const std::vector<int> horizons{10, 20, 50};
   struct Variant {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
@@ -185,6 +197,16 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "step_latency: %s\n", e.what());
     return 2;
+  }
+  if (!only.empty()) {
+    const auto keep = std::find_if(variants.begin(), variants.end(), [&](const Variant& v) { return v.name == only; });
+    if (keep == variants.end()) {
+      std::fprintf(stderr, "step_latency: --only: no controller named '%s'\n", only.c_str());
+      return 2;
+    }
+    Variant kept = std::move(*keep);
+    variants.clear();
+    variants.push_back(std::move(kept));
   }
   std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n  \"runs\": [\n", steps);
   for (std::size_t v = 0; v < variants.size(); ++v) {
