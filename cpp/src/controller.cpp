@@ -168,10 +168,20 @@ void Controller::roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& ls
   lin_.states.col(0) = x;
   lin_.u_prev = u_prev_;
   lin_.u_guess = plan_u_;
+  // The "paper" features do not depend on the predicted states: all H windows first, so a large model's
+  // weights evict the linearization's data once per step instead of once per stage.
+  const bool residuals_first = predictor_ && !predictor_->uses_state();
+  if (residuals_first) {
+    const auto start = Clock::now();
+    predictor_->predict_horizon(lin_.u_guess);
+    lstm_seconds += seconds_since(start);
+  }
   for (int l = 0; l < horizon_; ++l) {
     arm_.linearize_into(lin_.states.col(l), lin_.u_guess.col(l), settings_.dt, settings_.substeps,
                         lin_.states.col(l + 1), lin_.A_block(l), lin_.B_block(l), ws_);
-    if (predictor_) {
+    if (residuals_first) {
+      lin_.states.col(l + 1) += predictor_->horizon_residuals().col(l);
+    } else if (predictor_) {
       const auto start = Clock::now();
       predictor_->predict_stage(l, lin_.states.col(l), lin_.u_guess.col(l), residual_);
       lin_.states.col(l + 1) += residual_;

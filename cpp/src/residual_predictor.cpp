@@ -52,6 +52,7 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
   dx_column_ = uses_state_ ? nx : 0;
   u_column_ = dx_column_ + nx;
   features_ = Eigen::MatrixXd::Zero(window_ - 1 + horizon, info.n_in);
+  horizon_residuals_ = Eigen::MatrixXd::Zero(nx, horizon);
 }
 
 void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
@@ -74,11 +75,21 @@ void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
 
 void ResidualPredictor::predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next) {
+  if (l > 0 && uses_state_) features_.row(window_ - 1 + l).head(nx_) = x.transpose();
+  predict_window(l, u, dx_next);
+}
+
+void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::VectorXd>& u,
+                                       Eigen::Ref<Eigen::VectorXd> dx_next) {
   const int row = window_ - 1 + l;
-  if (l > 0 && uses_state_) features_.row(row).head(nx_) = x.transpose();
   features_.row(row).segment(u_column_, nu_) = u.transpose();
   model_->predict_into(features_.middleRows(l, window_), dx_next);
   if (l + 1 < horizon_) features_.row(row + 1).segment(dx_column_, nx_) = dx_next.transpose();
+}
+
+void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
+  if (uses_state_) throw std::logic_error("ResidualPredictor.predict_horizon: needs the \"paper\" features");
+  for (int l = 0; l < horizon_; ++l) predict_window(l, u_guess.col(l), horizon_residuals_.col(l));
 }
 
 void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {

@@ -3,6 +3,7 @@
 
 #include <initializer_list>
 #include <memory>
+#include <stdexcept>
 #include <vector>
 
 #include "lbmpc/residual_predictor.hpp"
@@ -138,3 +139,39 @@ TEST(ResidualPredictor, RejectsModelsThatDoNotFit) {
 }
 
 }  // namespace
+
+TEST(ResidualPredictor, HorizonAtOnceEqualsStageByStage) {
+  const int nx = 2, nu = 2, H = 5, p = 3;
+  std::vector<Eigen::MatrixXd> seen_stages, seen_horizon;
+  ResidualPredictor by_stage(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen_stages), nx, nu,
+                             0.01, H, "abc", false);
+  ResidualPredictor at_once(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen_horizon), nx, nu,
+                            0.01, H, "abc", false);
+  Eigen::MatrixXd u_guess(nu, H);
+  for (int l = 0; l < H; ++l) u_guess.col(l) << 0.1 * l, -0.3 + 0.05 * l;
+  for (ResidualPredictor* predictor : {&by_stage, &at_once}) {
+    predictor->reset(Eigen::Vector2d(1.0, 2.0), Eigen::Vector2d(0.2, -0.1));
+    predictor->begin_sample(Eigen::Vector2d(1.5, 2.5), Eigen::Vector2d(0.01, -0.02), false);
+  }
+  Eigen::VectorXd out(nx);
+  Eigen::MatrixXd stage_outputs(nx, H);
+  for (int l = 0; l < H; ++l) {
+    by_stage.predict_stage(l, Eigen::Vector2d(9.0, 9.0), u_guess.col(l), out);
+    stage_outputs.col(l) = out;
+  }
+  at_once.predict_horizon(u_guess);
+  EXPECT_EQ(at_once.horizon_residuals(), stage_outputs);
+  ASSERT_EQ(seen_horizon.size(), seen_stages.size());
+  for (std::size_t i = 0; i < seen_stages.size(); ++i) EXPECT_EQ(seen_horizon[i], seen_stages[i]) << "window " << i;
+  // The predictions feed the next windows: the residual column of window 2's last row is stage 1's output.
+  EXPECT_EQ(seen_horizon[2].row(p - 1).head(nx), stage_outputs.col(1).transpose());
+}
+
+TEST(ResidualPredictor, HorizonAtOnceRejectsStateFeatures) {
+  const int nx = 2, nu = 2, H = 3, p = 2;
+  std::vector<Eigen::MatrixXd> seen;
+  ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen), nx, nu, 0.01, H,
+                              "abc", false);
+  predictor.reset(Eigen::Vector2d(1.0, 2.0), Eigen::Vector2d(0.0, 0.0));
+  EXPECT_THROW(predictor.predict_horizon(Eigen::MatrixXd::Zero(nu, H)), std::logic_error);
+}

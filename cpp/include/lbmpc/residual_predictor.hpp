@@ -66,17 +66,28 @@ class ResidualPredictor {
   /// row's dx is the prediction of stage l-1. Call for l = 0, 1, .., H-1 in order.
   void predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
                      Eigen::Ref<Eigen::VectorXd> dx_next);
+  /// All H stages at once, for the "paper" features only (their windows do not depend on the predicted states):
+  /// the same calls as predict_stage for l = 0 .. H-1 with the guessed inputs u_guess (nu x H), results in
+  /// horizon_residuals() (nx x H, column l = dx_{k+l+1}). Running the H windows back to back, before the
+  /// linearization, keeps a large model's weights from evicting the controller's data H times per step.
+  /// Throws std::logic_error for the "state" features.
+  void predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess);
+  const Eigen::MatrixXd& horizon_residuals() const { return horizon_residuals_; }  ///< nx x H
   /// Records the input applied at sample k in its row (it enters the history at the next begin_sample).
   void commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied);
 
   const Eigen::MatrixXd& features() const { return features_; }  ///< (p - 1 + H) x n_in
 
  private:
+  /// The part of predict_stage after the state columns: input u_{k+l} into its row, predict, pass dx on.
+  void predict_window(int l, const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next);
+
   std::unique_ptr<ResidualModel> model_;
   int nx_, nu_, horizon_, window_;
   bool uses_state_;
   int dx_column_, u_column_;
   Eigen::MatrixXd features_;
+  Eigen::MatrixXd horizon_residuals_;
 };
 
 }  // namespace lbmpc
