@@ -1,12 +1,14 @@
 // Per-step latency of the controller in a closed-loop tracking task, pure C++, one thread.
 // The nominal arm is both the prediction model and the plant (no noise); the reference is the default 20 s
 // circle of the tip (lbmpc.reference.circle_reference), padded with its end point past 20 s.
-// Controllers: nominal MPC, LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
+// Controllers: nominal MPC; nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
+// every step (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
+// LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
 // weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. The outputs of a
 // random LSTM are scaled by 1e-6 before they enter the prediction (its random normalization would otherwise
 // add residuals of order one per sample and derail the task); the LSTM work per step is unchanged.
 // Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
-// horizon instead of all three, --only one controller (nominal, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
+// horizon instead of all three, --only one controller (nominal, nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -50,6 +52,8 @@ class ScaledLstm : public lbmpc::ResidualModel {
   double scale_;
 };
 
+volatile float flush_sink = 0.0f;
+
 struct Percentiles {
   double p50, p99, max;
 };
@@ -66,7 +70,16 @@ struct RunResult {
   double rmse = 0.0;
 };
 
-RunResult run(lbmpc::Controller& controller, int steps) {
+/// Reads every byte of `buffer` (to push the controller's data out of L2 like a large model's weights do).
+float stream_through(const std::vector<float>& buffer) {
+  float sum = 0.0f;
+  for (const float value : buffer) sum += value;
+  return sum;
+}
+
+/// Closed loop of `steps` samples; if `flush` is given it is streamed through the cache before every step,
+/// outside the timed region.
+RunResult run(lbmpc::Controller& controller, int steps, const std::vector<float>* flush = nullptr) {
   const lbmpc::FlexibleArm& arm = controller.nominal();
   const int H = controller.settings().horizon;
   const double dt = controller.settings().dt;
@@ -80,6 +93,7 @@ RunResult run(lbmpc::Controller& controller, int steps) {
   double squared_error = 0.0;
   for (int k = 0; k < steps; ++k) {
     window = circle.middleRows(k + 1, H);
+    if (flush) flush_sink = stream_through(*flush);
     const auto start = std::chrono::steady_clock::now();
     const Eigen::Vector2d u = controller.step(x, window);
     const double elapsed = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
@@ -174,12 +188,16 @@ int main(int argc, char** argv) {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
     double output_scale;
+    bool flush_before_step;
   };
   std::vector<Variant> variants;
-  variants.push_back({"nominal", nullptr, 1.0});
+  variants.push_back({"nominal", nullptr, 1.0, false});
+  // Nominal MPC starting every step with the L2 cache cleared the way LB-MPC hidden 512's weights clear it:
+  // the floor for "the rest" of that controller.
+  variants.push_back({"nominal_l2_flushed", nullptr, 1.0, true});
   try {
     if (!model_path.empty()) {
-      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), 1.0});
+      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), 1.0, false});
     } else {
       for (int hidden : {64, 512}) {
         lbmpc::LstmMetadata meta;
@@ -191,7 +209,7 @@ int main(int argc, char** argv) {
         meta.dt = 0.01;
         meta.nominal_fingerprint = arm.params().fingerprint();
         variants.push_back({"lbmpc_hidden_" + std::to_string(hidden),
-                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42)), 1e-6});
+                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42)), 1e-6, false});
       }
     }
   } catch (const std::exception& e) {
@@ -208,6 +226,8 @@ int main(int argc, char** argv) {
     variants.clear();
     variants.push_back(std::move(kept));
   }
+  // 12.7 MB: the float32 weights of the 2-layer hidden-512 LSTM (about 3.2 M parameters), 6x the 2 MiB L2.
+  const std::vector<float> flush_buffer(12700000 / sizeof(float), 1.0f);
   std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n  \"runs\": [\n", steps);
   for (std::size_t v = 0; v < variants.size(); ++v) {
     const double window_us = variants[v].lstm ? window_prediction_us(*variants[v].lstm) : 0.0;
@@ -218,8 +238,9 @@ int main(int argc, char** argv) {
       std::unique_ptr<lbmpc::ResidualModel> residual;
       if (variants[v].lstm) residual = std::make_unique<ScaledLstm>(*variants[v].lstm, variants[v].output_scale);
       auto controller = std::make_unique<lbmpc::Controller>(arm, settings, std::move(residual));
-      run(*controller, 20);  // warm-up (caches, branch predictors)
-      const RunResult r = run(*controller, steps);
+      const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;
+      run(*controller, 20, flush);  // warm-up (caches, branch predictors)
+      const RunResult r = run(*controller, steps, flush);
       print_result(variants[v].name, horizons[h], r, window_us, v + 1 == variants.size() && h + 1 == horizons.size());
       std::fflush(stdout);
     }
