@@ -1,6 +1,9 @@
 #include "lbmpc/residual_predictor.hpp"
 
 #include <cmath>
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
 #include <stdexcept>
 #include <string>
 
@@ -52,6 +55,7 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
   dx_column_ = uses_state_ ? nx : 0;
   u_column_ = dx_column_ + nx;
   features_ = Eigen::MatrixXd::Zero(window_ - 1 + horizon, info.n_in);
+  horizon_residuals_ = Eigen::MatrixXd::Zero(nx, horizon);
 }
 
 void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
@@ -64,6 +68,13 @@ void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const
 
 void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
                                      const Eigen::Ref<const Eigen::VectorXd>& dx, bool shift_history) {
+#if defined(__AVX__)
+  // Clears the upper halves of the vector registers. Measured here (GCC 12, -march=native, glibc 2.36): without
+  // it, with a residual model in the loop, the controller's reference IK that follows (glibc's SSE-encoded atan2
+  // and round) took about 2.8 us per call instead of 0.2 us (55 us per step at H = 20). Which code leaves the
+  // upper state dirty is not identified.
+  _mm256_zeroupper();
+#endif
   const int current = window_ - 1;
   if (shift_history) {
     for (int r = 0; r < current; ++r) features_.row(r) = features_.row(r + 1);
@@ -74,11 +85,21 @@ void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
 
 void ResidualPredictor::predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next) {
+  if (l > 0 && uses_state_) features_.row(window_ - 1 + l).head(nx_) = x.transpose();
+  predict_window(l, u, dx_next);
+}
+
+void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::VectorXd>& u,
+                                       Eigen::Ref<Eigen::VectorXd> dx_next) {
   const int row = window_ - 1 + l;
-  if (l > 0 && uses_state_) features_.row(row).head(nx_) = x.transpose();
   features_.row(row).segment(u_column_, nu_) = u.transpose();
   model_->predict_into(features_.middleRows(l, window_), dx_next);
   if (l + 1 < horizon_) features_.row(row + 1).segment(dx_column_, nx_) = dx_next.transpose();
+}
+
+void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
+  if (uses_state_) throw std::logic_error("ResidualPredictor.predict_horizon: needs the \"paper\" features");
+  for (int l = 0; l < horizon_; ++l) predict_window(l, u_guess.col(l), horizon_residuals_.col(l));
 }
 
 void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {
