@@ -176,6 +176,85 @@ void multiply_add(const Eigen::MatrixXf& w, const float* x, const float* add, fl
   }
 }
 
+// Unit-group layout: canonical row b H + u (gate block b of [i, f, o, g], unit u) goes to row
+// (u / kPacket) 4 kPacket + b kPacket + u % kPacket, so the four gates of kPacket consecutive units are 4 packets.
+Eigen::Index grouped_row(Eigen::Index row, Eigen::Index hidden) {
+  const Eigen::Index block = row / hidden, unit = row % hidden;
+  return (unit / kPacket) * 4 * kPacket + block * kPacket + unit % kPacket;
+}
+
+// acc[0..3] += (the group's 4 kPacket x depth weights, packed column after column) h. Two partial sums per packet
+// (even and odd k) keep 8 FMA chains in flight. Backward walks the packed block from its end, so that a step
+// following a forward step first reads the weights it has just read (still in L1) instead of the evicted ones.
+template <bool Backward>
+void accumulate_group(const float* packed, const float* h, Eigen::Index depth, Packet acc[4]) {
+  using namespace Eigen::internal;
+  Packet odd[4];
+  for (int i = 0; i < 4; ++i) odd[i] = pset1<Packet>(0.0f);
+  for (Eigen::Index n = 0; n < depth; n += 2) {
+    const Eigen::Index k = Backward ? depth - 2 - n : n;
+    const Packet h_even = pset1<Packet>(h[k]), h_odd = pset1<Packet>(h[k + 1]);
+    const float* column = packed + k * 4 * kPacket;
+    for (int i = 0; i < 4; ++i) {
+      acc[i] = pmadd(ploadu<Packet>(column + i * kPacket), h_even, acc[i]);
+      odd[i] = pmadd(ploadu<Packet>(column + (4 + i) * kPacket), h_odd, odd[i]);
+    }
+  }
+  for (int i = 0; i < 4; ++i) acc[i] = padd(acc[i], odd[i]);
+}
+
+// out(:, t) = bias + w x(:, t) for the group's 4 kPacket rows and Steps consecutive columns t of x (x_stride floats
+// apart; out_stride apart in out). Each packed weight column is loaded once and used for every step.
+template <int Steps>
+void project_group(const float* packed, Eigen::Index depth, const float* x, Eigen::Index x_stride, const float* bias,
+                   float* out, Eigen::Index out_stride) {
+  using namespace Eigen::internal;
+  Packet acc[Steps][4];
+  for (int t = 0; t < Steps; ++t) {
+    for (int i = 0; i < 4; ++i) acc[t][i] = ploadu<Packet>(bias + i * kPacket);
+  }
+  for (Eigen::Index k = 0; k < depth; ++k) {
+    const float* column = packed + k * 4 * kPacket;
+    Packet w[4];
+    for (int i = 0; i < 4; ++i) w[i] = ploadu<Packet>(column + i * kPacket);
+    for (int t = 0; t < Steps; ++t) {
+      const Packet xk = pset1<Packet>(x[t * x_stride + k]);
+      for (int i = 0; i < 4; ++i) acc[t][i] = pmadd(w[i], xk, acc[t][i]);
+    }
+  }
+  for (int t = 0; t < Steps; ++t) {
+    for (int i = 0; i < 4; ++i) pstoreu(out + t * out_stride + i * kPacket, acc[t][i]);
+  }
+}
+
+// project_group over `steps` columns, at most kMaxProjectionSteps (registers) at a time.
+constexpr Eigen::Index kMaxProjectionSteps = 5;
+void project_group_steps(const float* packed, Eigen::Index depth, const float* x, Eigen::Index steps,
+                         const float* bias, float* out, Eigen::Index out_stride) {
+  for (Eigen::Index t = 0; t < steps; t += kMaxProjectionSteps) {
+    const float* xt = x + t * depth;
+    float* outt = out + t * out_stride;
+    switch (std::min(kMaxProjectionSteps, steps - t)) {
+      case 1: project_group<1>(packed, depth, xt, depth, bias, outt, out_stride); break;
+      case 2: project_group<2>(packed, depth, xt, depth, bias, outt, out_stride); break;
+      case 3: project_group<3>(packed, depth, xt, depth, bias, outt, out_stride); break;
+      case 4: project_group<4>(packed, depth, xt, depth, bias, outt, out_stride); break;
+      default: project_group<5>(packed, depth, xt, depth, bias, outt, out_stride); break;
+    }
+  }
+}
+
+// LSTM cell of kPacket units from their gate pre-activations [i, f, o, g]: c = f c + i g, h = o tanh(c).
+void update_cell(const Packet pre[4], float* cell, float* h) {
+  using namespace Eigen::internal;
+  const scalar_logistic_op<float> logistic;
+  const Packet input = logistic.packetOp(pre[0]), forget = logistic.packetOp(pre[1]);
+  const Packet output = logistic.packetOp(pre[2]), candidate = ptanh(pre[3]);
+  const Packet c = pmadd(forget, ploadu<Packet>(cell), pmul(input, candidate));
+  pstoreu(cell, c);
+  pstoreu(h, pmul(output, ptanh(c)));
+}
+
 }  // namespace
 
 int LstmMetadata::feature_width(const std::string& feature_set, int nx) {
@@ -280,6 +359,7 @@ Lstm Lstm::load(const std::string& path) {
       throw bad(s.str());
     }
   }
+  model.prepare_layers();
   model.allocate_buffers();
   return model;
 }
@@ -320,6 +400,7 @@ Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed) {
   model.x_std_ = stats(m.n_in, true);
   model.y_mean_ = stats(m.n_out, false);
   model.y_std_ = stats(m.n_out, true);
+  model.prepare_layers();
   model.allocate_buffers();
   return model;
 }
@@ -360,6 +441,27 @@ std::int64_t Lstm::weight_bytes() const {
   return floats * static_cast<std::int64_t>(sizeof(float));
 }
 
+void Lstm::prepare_layers() {
+  const Eigen::Index h = meta_.hidden, h4 = 4 * h;
+  const auto pack = [h](const Eigen::MatrixXf& w) {
+    Eigen::VectorXf packed(w.size());
+    for (Eigen::Index r = 0; r < w.rows(); ++r) {
+      const Eigen::Index g = grouped_row(r, h), group = g / (4 * kPacket), lane = g % (4 * kPacket);
+      for (Eigen::Index k = 0; k < w.cols(); ++k) packed((group * w.cols() + k) * 4 * kPacket + lane) = w(r, k);
+    }
+    return packed;
+  };
+  for (Layer& layer : layers_) {
+    const bool resident =
+        (layer.w_input.size() + layer.w_recurrent.size()) * sizeof(float) <= kCacheResidentLayerBytes;
+    if (!resident || h % kPacket != 0) continue;
+    layer.w_input_packed = pack(layer.w_input);
+    layer.w_recurrent_packed = pack(layer.w_recurrent);
+    layer.bias_grouped.resize(h4);
+    for (Eigen::Index r = 0; r < h4; ++r) layer.bias_grouped(grouped_row(r, h)) = layer.bias(r);
+  }
+}
+
 void Lstm::allocate_buffers() {
   const int p = meta_.window, h = meta_.hidden;
   input_.setZero(meta_.n_in, p);
@@ -390,6 +492,31 @@ Eigen::VectorXd Lstm::predict(const Eigen::Ref<const Eigen::MatrixXd>& window) {
   return out;
 }
 
+void Lstm::run_grouped_layer(const Layer& layer, const Eigen::MatrixXf& layer_input) {
+  const Eigen::Index p = meta_.window, h = meta_.hidden, groups = h / kPacket, group_rows = 4 * kPacket;
+  const Eigen::Index depth = layer_input.rows();
+  for (Eigen::Index j = 0; j < groups; ++j) {
+    project_group_steps(layer.w_input_packed.data() + j * depth * group_rows, depth, layer_input.data(), p,
+                        layer.bias_grouped.data() + j * group_rows, projection_.data() + j * group_rows, 4 * h);
+  }
+  cell_.setZero();
+  Packet pre[4];
+  for (Eigen::Index t = 0; t < p; ++t) {
+    const float* projection = projection_.col(t).data();
+    const float* h_previous = t > 0 ? sequence_.col(t - 1).data() : nullptr;
+    float* h_next = sequence_.col(t).data();
+    const bool backward = t % 2 == 0;  // alternate the direction: forward at t = 1, 3, ...
+    for (Eigen::Index n = 0; n < groups; ++n) {
+      const Eigen::Index j = backward ? groups - 1 - n : n;
+      for (int i = 0; i < 4; ++i) pre[i] = Eigen::internal::ploadu<Packet>(projection + j * group_rows + i * kPacket);
+      const float* packed = layer.w_recurrent_packed.data() + j * h * group_rows;
+      if (t > 0 && backward) accumulate_group<true>(packed, h_previous, h, pre);
+      if (t > 0 && !backward) accumulate_group<false>(packed, h_previous, h, pre);
+      update_cell(pre, cell_.data() + j * kPacket, h_next + j * kPacket);
+    }
+  }
+}
+
 void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) {
   const Eigen::Index p = meta_.window, h = meta_.hidden;
   input_ = ((window.rowwise() - x_mean_.transpose()).array().rowwise() / x_std_.transpose().array())
@@ -399,6 +526,10 @@ void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::
   for (std::size_t l = 0; l < layers_.size(); ++l) {
     const Layer& layer = layers_[l];
     const Eigen::MatrixXf& layer_input = l == 0 ? input_ : sequence_;
+    if (layer.w_recurrent_packed.size() > 0) {
+      run_grouped_layer(layer, layer_input);
+      continue;
+    }
     const bool resident =
         (layer.w_input.size() + layer.w_recurrent.size()) * sizeof(float) <= kCacheResidentLayerBytes;
     projection_.colwise() = layer.bias;

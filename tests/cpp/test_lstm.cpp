@@ -113,7 +113,8 @@ TEST_P(LstmSizes, MatchesTheDoublePrecisionReference) {
 INSTANTIATE_TEST_SUITE_P(Sizes, LstmSizes,
                          ::testing::Values(Size{"paper", 8, 5, 8, 1}, Size{"paper", 8, 5, 64, 2},
                                            Size{"state", 4, 3, 37, 3}, Size{"paper", 12, 1, 16, 2},
-                                           Size{"paper", 6, 64, 8, 1}, Size{"paper", 8, 5, 512, 2}),
+                                           Size{"paper", 6, 64, 8, 1}, Size{"paper", 8, 5, 512, 2},
+                                           Size{"state", 3, 13, 32, 2}),
                          [](const ::testing::TestParamInfo<Size>& info) {
                            const Size& s = info.param;
                            return std::string(s.feature_set) + "_nx" + std::to_string(s.nx) + "_p" +

@@ -60,9 +60,16 @@ class Lstm {
     Eigen::MatrixXf w_input;      ///< 4H x n_in(layer), gate rows reordered to [i, f, o, g]
     Eigen::MatrixXf w_recurrent;  ///< 4H x H, same row order
     Eigen::VectorXf bias;         ///< 4H, bias_ih + bias_hh, same row order
+    // Fused form of a layer small enough for L2 with H a multiple of the SIMD width U (empty otherwise): rows in
+    // unit-group order, group j = [i, f, o, g] of units jU..jU+U-1, so one group's gates are 4 SIMD packets.
+    Eigen::VectorXf w_input_packed;      ///< 4H * n_in(layer): per group, per input k, its 4U weights of column k
+    Eigen::VectorXf w_recurrent_packed;  ///< 4H * H, same packing
+    Eigen::VectorXf bias_grouped;        ///< 4H, unit-group row order
   };
   Lstm() = default;
+  void prepare_layers();
   void allocate_buffers();
+  void run_grouped_layer(const Layer& layer, const Eigen::MatrixXf& layer_input);
 
   LstmMetadata meta_;
   std::vector<Layer> layers_;
