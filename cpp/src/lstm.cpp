@@ -19,8 +19,10 @@ namespace lbmpc {
 namespace {
 
 constexpr Eigen::Index kStreamRowBlock = 4096;
-// A layer whose weights fit in L2 runs register-blocked kernels (faster when the weights come from cache); a larger
-// one streams its input matrix in memory order and uses Eigen's GEMV for the recurrent step (faster from L3/DRAM).
+// A layer whose weights fit in L2 runs register-blocked kernels (faster when the weights come from cache): with H a
+// multiple of the SIMD width, packed unit-group kernels with the cell update fused (prepare_layers,
+// run_grouped_layer), otherwise multiply_add. A larger layer streams its input matrix in memory order and uses
+// Eigen's GEMV for the recurrent step (faster from L3/DRAM).
 constexpr std::size_t kCacheResidentLayerBytes = std::size_t{1} << 20;
 constexpr int kMinHidden = 8, kMaxHidden = 1024, kMinLayers = 1, kMaxLayers = 3, kMinWindow = 1, kMaxWindow = 64;
 

@@ -67,8 +67,9 @@ class Lstm {
     Eigen::VectorXf bias_grouped;        ///< 4H, unit-group row order
   };
   Lstm() = default;
-  void prepare_layers();
+  void prepare_layers();  ///< fills the fused form of the layers that qualify (after the weights are set)
   void allocate_buffers();
+  /// One layer in the fused form: layer_input (n_in(layer) x p) -> sequence_ (H x p).
   void run_grouped_layer(const Layer& layer, const Eigen::MatrixXf& layer_input);
 
   LstmMetadata meta_;
