@@ -36,6 +36,16 @@ template <class Derived>
 void require_finite(const Eigen::MatrixBase<Derived>& m, const char* name) {
   if (!m.allFinite()) throw std::invalid_argument(std::string("Controller.step: ") + name + " contains NaN or inf");
 }
+
+// A step argument of shape (rows, cols) with finite entries.
+void require_step_matrix(const Eigen::Ref<const Eigen::MatrixXd>& m, const char* name, int rows, int cols) {
+  if (m.rows() != rows || m.cols() != cols) {
+    throw std::invalid_argument(std::string("Controller.step: ") + name + " must have shape (" + std::to_string(rows) +
+                                ", " + std::to_string(cols) + "), got (" + std::to_string(m.rows()) + ", " +
+                                std::to_string(m.cols()) + ")");
+  }
+  require_finite(m, name);
+}
 }  // namespace
 
 void MpcSettings::validate() const {
@@ -266,28 +276,10 @@ const Eigen::Vector2d& Controller::step_with(const Eigen::Ref<const Eigen::Vecto
     throw std::invalid_argument("Controller.step: x must have " + std::to_string(nx_) + " entries, got " +
                                 std::to_string(x.size()));
   }
-  if (ref.rows() != horizon_ || ref.cols() != 2) {
-    throw std::invalid_argument("Controller.step: ref must have shape (" + std::to_string(horizon_) + ", 2), got (" +
-                                std::to_string(ref.rows()) + ", " + std::to_string(ref.cols()) + ")");
-  }
   require_finite(x, "x");
-  require_finite(ref, "ref");
-  if (state_ref) {
-    if (state_ref->rows() != horizon_ || state_ref->cols() != nx_) {
-      throw std::invalid_argument("Controller.step: state_ref must have shape (" + std::to_string(horizon_) + ", " +
-                                  std::to_string(nx_) + "), got (" + std::to_string(state_ref->rows()) + ", " +
-                                  std::to_string(state_ref->cols()) + ")");
-    }
-    require_finite(*state_ref, "state_ref");
-  }
-  if (input_ref) {
-    if (input_ref->rows() != horizon_ || input_ref->cols() != nu_) {
-      throw std::invalid_argument("Controller.step: input_ref must have shape (" + std::to_string(horizon_) +
-                                  ", 2), got (" + std::to_string(input_ref->rows()) + ", " +
-                                  std::to_string(input_ref->cols()) + ")");
-    }
-    require_finite(*input_ref, "input_ref");
-  }
+  require_step_matrix(ref, "ref", horizon_, 2);
+  if (state_ref) require_step_matrix(*state_ref, "state_ref", horizon_, nx_);
+  if (input_ref) require_step_matrix(*input_ref, "input_ref", horizon_, nu_);
 
   double lstm_seconds = 0.0, condense_seconds = 0.0, qp_seconds = 0.0;
   if (predictor_) {

@@ -19,6 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lbmpc._core import Controller, MpcSettings
+from lbmpc.arguments import check_positive
+from lbmpc.reference import horizon_indices, horizon_window
+
 __all__ = ["FeasibleReference", "feasible_reference"]
 
 
@@ -39,27 +43,14 @@ class FeasibleReference:
     def window(self, k: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """The (horizon, nx) states of samples k+1 .. k+horizon and the (horizon, 2) inputs of samples k ..
         k+horizon-1 for the controller step at sample k, the last sample repeated past the end."""
-        if horizon < 1 or k < 0:
-            raise ValueError(f"horizon >= 1 and k >= 0 expected, got horizon={horizon}, k={k}")
-        last = len(self.states) - 1
-        states = self.states[np.minimum(np.arange(k + 1, k + 1 + horizon), last)]
-        inputs = self.inputs[np.minimum(np.arange(k, k + horizon), last)]
-        return states, inputs
-
-
-def _check_positive(name: str, value: float, allow_zero: bool = False) -> None:
-    ok = np.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
-    if not ok:
-        raise ValueError(f"{name}: expected a finite value {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+        n = len(self.states)
+        return self.states[horizon_indices(n, k, horizon)], self.inputs[horizon_indices(n, k, horizon, offset=0)]
 
 
 def _initial_inputs(arm, ref, dt, substeps, x0, u_prev, u_max, du_max) -> np.ndarray:
     # The Gauss-Newton iterations start from the closed loop of the real-time MPC with the rigid reference (on the
     # nominal model): a motion near the path, so that the first linearization is already a good model. Linearized
     # about the rest state instead, the tip cannot move radially at the stretched start and the first steps fail.
-    from lbmpc import Controller, MpcSettings
-    from lbmpc.reference import horizon_window
-
     settings = MpcSettings(dt=dt, substeps=substeps, u_max=u_max, du_max=du_max)
     controller = Controller(nominal=arm, settings=settings)
     controller.reset(x0, u_prev)
@@ -100,10 +91,10 @@ def feasible_reference(
         raise ValueError(f"tip_reference: expected shape (n, 2) with n >= 2, got {ref.shape}")
     if not np.all(np.isfinite(ref)):
         raise ValueError("tip_reference: contains NaN or inf")
-    _check_positive("dt", dt)
-    _check_positive("tip_weight", tip_weight)
-    _check_positive("du_weight", du_weight)
-    _check_positive("rest_weight", rest_weight, allow_zero=True)
+    check_positive("dt", dt)
+    check_positive("tip_weight", tip_weight)
+    check_positive("du_weight", du_weight)
+    check_positive("rest_weight", rest_weight, allow_zero=True)
     if substeps < 1:
         raise ValueError(f"substeps: expected >= 1, got {substeps}")
     if max_iterations < 1:

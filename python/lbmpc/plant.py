@@ -13,15 +13,9 @@ import numpy as np
 from tqdm import tqdm
 
 from lbmpc._core import ArmParams, FlexibleArm
+from lbmpc.arguments import check_positive
 
 __all__ = ["ActualPlant", "SimResult", "paper_excitation", "simulate"]
-
-
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
-    return value
 
 
 def _check_seed(seed: int) -> int:
@@ -52,7 +46,7 @@ class ActualPlant:
     ) -> None:
         if not isinstance(params, ArmParams):
             raise ValueError(f"params: expected lbmpc.ArmParams, got {type(params).__name__}")
-        self.dt = _check_positive("dt", dt)
+        self.dt = check_positive("dt", dt)
         noise_variance = float(noise_variance)
         if not np.isfinite(noise_variance) or noise_variance < 0.0:
             raise ValueError(f"noise_variance: expected a finite value >= 0, got {noise_variance!r}")
@@ -99,7 +93,7 @@ def paper_excitation(n_steps: int, dt: float = 0.01, amplitude: float = 6.0, ome
     """The paper's data-collection input u_k = [-A cos(w k dt), -A cos(w k dt)], shape (n_steps, 2) [N m]."""
     if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
         raise ValueError(f"n_steps: expected an integer >= 1, got {n_steps!r}")
-    dt = _check_positive("dt", dt)
+    dt = check_positive("dt", dt)
     if not np.isfinite(amplitude) or not np.isfinite(omega):
         raise ValueError(f"amplitude, omega: expected finite values, got {amplitude!r}, {omega!r}")
     column = -amplitude * np.cos(omega * np.arange(n_steps) * dt)

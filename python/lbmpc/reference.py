@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["circle_reference", "horizon_window", "lemniscate_reference", "quintic_time_scaling"]
+from lbmpc.arguments import check_positive
+
+__all__ = ["circle_reference", "horizon_indices", "horizon_window", "lemniscate_reference", "quintic_time_scaling"]
 
 
 def quintic_time_scaling(tau: np.ndarray) -> np.ndarray:
@@ -29,8 +31,7 @@ def circle_reference(
     circle stays inside the reachable annulus.
     """
     for name, value in (("duration", duration), ("dt", dt), ("radius", radius), ("L1", L1), ("L2", L2)):
-        if not np.isfinite(value) or value <= 0.0:
-            raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+        check_positive(name, value)
     outer, inner = L1 + L2, abs(L2 - L1)
     if radius > 0.5 * (outer - inner):
         raise ValueError(f"radius: expected at most {(outer - inner) / 2:.4f} m (half the annulus width), got {radius}")
@@ -49,10 +50,15 @@ def horizon_window(reference: np.ndarray, k: int, horizon: int) -> np.ndarray:
     reference = np.asarray(reference, dtype=float)
     if reference.ndim != 2 or reference.shape[1] != 2 or len(reference) < 1:
         raise ValueError(f"reference: expected shape (n, 2), got {reference.shape}")
+    return reference[horizon_indices(len(reference), k, horizon)]
+
+
+def horizon_indices(n: int, k: int, horizon: int, offset: int = 1) -> np.ndarray:
+    """Indices k + offset .. k + offset + horizon - 1 into n samples, the last one (n - 1) repeated past the end:
+    for the controller step at sample k, offset 1 gives the targets (samples k+1 .. k+H), offset 0 the inputs."""
     if horizon < 1 or k < 0:
         raise ValueError(f"horizon >= 1 and k >= 0 expected, got horizon={horizon}, k={k}")
-    index = np.minimum(np.arange(k + 1, k + 1 + horizon), len(reference) - 1)
-    return reference[index]
+    return np.minimum(np.arange(k + offset, k + offset + horizon), n - 1)
 
 
 def lemniscate_reference(
@@ -73,8 +79,7 @@ def lemniscate_reference(
     9.3 N m), so that both tasks fit the 20 N m bound with similar margins.
     """
     for name, value in (("duration", duration), ("dt", dt), ("depth", depth), ("width", width), ("L1", L1), ("L2", L2)):
-        if not np.isfinite(value) or value <= 0.0:
-            raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+        check_positive(name, value)
     outer, inner = L1 + L2, abs(L2 - L1)
     if width**2 >= outer * depth / 2.0:
         raise ValueError(
