@@ -148,6 +148,7 @@ struct ArmWorkspace::Buffers {
 
 ArmWorkspace::ArmWorkspace(const FlexibleArm& arm) : buffers_(new Buffers(arm)) {}
 ArmWorkspace::~ArmWorkspace() { delete buffers_; }
+void ArmWorkspace::add_memory_to(CacheWarmer& warmer) const { warmer.add(buffers_, sizeof(Buffers)); }
 ArmWorkspace::ArmWorkspace(ArmWorkspace&& other) noexcept : buffers_(other.buffers_) { other.buffers_ = nullptr; }
 ArmWorkspace& ArmWorkspace::operator=(ArmWorkspace&& other) noexcept {
   if (this != &other) {

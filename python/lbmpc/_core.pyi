@@ -382,6 +382,13 @@ class MpcSettings:
     @rho.setter
     def rho(self, arg1: float) -> None: ...
     @property
+    def prefetch_working_set(self) -> bool:
+        """
+        after a residual model with the paper features ran, prefetch the controller's data into L2
+        """
+    @prefetch_working_set.setter
+    def prefetch_working_set(self, arg0: bool) -> None: ...
+    @property
     def sqp_iterations(self) -> int:
         """
         linearize-condense-solve passes per step, >= 1

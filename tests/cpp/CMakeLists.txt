@@ -12,6 +12,7 @@ add_executable(lbmpc_cpp_tests
   test_inverse_kinematics.cpp
   test_residual_predictor.cpp
   test_controller.cpp
+  test_cache_warmer.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)

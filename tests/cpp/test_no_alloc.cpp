@@ -12,6 +12,7 @@
 
 #include "lbmpc/arm.hpp"
 #include "lbmpc/controller.hpp"
+#include "arm_lstm_metadata.hpp"
 
 namespace {
 std::atomic<long> eigen_assertion_failures{0};
@@ -160,15 +161,7 @@ TEST(NoAllocation, StepWithResidualModelAndSqpIterationsDoesNotAllocate) {
 TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   for (const char* features : {"paper", "state"}) {
-    lbmpc::LstmMetadata meta;
-    meta.feature_set = features;
-    meta.nx = arm.nx();
-    meta.window = 5;
-    meta.hidden = 32;
-    meta.layers = 2;
-    meta.dt = 0.01;
-    meta.nominal_fingerprint = arm.params().fingerprint();
-    const lbmpc::Lstm lstm = lbmpc::Lstm::random(meta, 3);
+    const lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 32), 3);
     lbmpc::MpcSettings settings;
     lbmpc::Controller controller(arm, settings, lstm);
     run_closed_loop_without_allocation(controller, 60);

@@ -2,6 +2,7 @@
 #include <Eigen/Core>
 
 #include "lbmpc/arm_params.hpp"
+#include "lbmpc/cache_warmer.hpp"
 #include "lbmpc/cantilever_modes.hpp"
 
 namespace lbmpc {
@@ -18,6 +19,8 @@ class ArmWorkspace {
   ArmWorkspace(ArmWorkspace&&) noexcept;
   ArmWorkspace& operator=(ArmWorkspace&&) noexcept;
   Buffers& buffers() { return *buffers_; }
+  /// Registers its buffers (one block) with `warmer`.
+  void add_memory_to(CacheWarmer& warmer) const;
 
  private:
   Buffers* buffers_;

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "lbmpc/arm.hpp"
+#include "lbmpc/cache_warmer.hpp"
 #include "lbmpc/condenser.hpp"
 #include "lbmpc/osqp_qp.hpp"
 #include "lbmpc/residual_predictor.hpp"
@@ -33,6 +34,9 @@ struct MpcSettings {
   Eigen::Vector2d terminal_input_weight{1e-1, 1e-1};  ///< input weight of the terminal LQR [1/(N m)^2], > 0
   int sqp_iterations = 1;               ///< linearize-condense-solve passes per step (1: real-time iteration)
   bool allow_fingerprint_mismatch = false;  ///< accept an Lstm trained for other nominal parameters
+  /// After a residual model with the "paper" features ran, prefetch the controller's working set (about 200 KB
+  /// at H = 20) into L2 in slices during the linearization (a large model's weights evict it; no effect without one)
+  bool prefetch_working_set = true;
   OsqpSettings osqp;                    ///< QP solver settings
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
@@ -110,6 +114,7 @@ class Controller {
   void roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& lstm_seconds);
   void compute_terminal_cost();
   void project_first_move();
+  void register_working_set();
 
   FlexibleArm arm_;
   ArmWorkspace ws_;
@@ -121,6 +126,9 @@ class Controller {
   Condenser condenser_;
   OsqpQp qp_;
   RiccatiSolver riccati_;
+  // The data the linearization, condensing and QP read after a residual model ran ("paper" features only):
+  // prefetched in slices while the stages are linearized (see roll_out).
+  CacheWarmer warmer_;
 
   Eigen::VectorXd stage_state_weight_;  // diag(W), nx
   Eigen::MatrixXd plan_u_;              // nu x H, absolute planned inputs

@@ -1,5 +1,7 @@
 #pragma once
 #include <Eigen/Core>
+
+#include "lbmpc/cache_warmer.hpp"
 #include <string>
 #include <vector>
 
@@ -43,6 +45,9 @@ class OsqpQp {
   /// Returns true if OSQP reports "solved" and the solution is finite.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
+
+  /// Registers the OSQP workspace's arrays (problem data, iterates, scaling, KKT factorization) with `warmer`.
+  void add_memory_to(CacheWarmer& warmer) const;
 
   bool solved() const { return solved_; }
   int status() const;              ///< OSQP status_val (1 solved, -2 max iterations, ...)
