@@ -4,9 +4,10 @@
 // Controllers: nominal MPC; nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
 // every step (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
 // LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
-// weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. The outputs of a
-// random LSTM are scaled by 1e-6 before they enter the prediction (its random normalization would otherwise
-// add residuals of order one per sample and derail the task); the LSTM work per step is unchanged.
+// weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. A random LSTM's
+// outputs are scaled by 1e-6 (Lstm::random's output_scale: its random normalization would otherwise add residuals
+// of order one per sample and derail the task); the LSTM work per step is unchanged.
+// After the runs, "rest_comparison": the largest LB-MPC's non-LSTM part against nominal MPC, interleaved in one run.
 // Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
 // horizon instead of all three, --only one controller (nominal, nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
 // Prints JSON: p50, p99, max per part.
@@ -37,21 +38,6 @@ Eigen::MatrixXd default_circle(int samples, double dt) {
   return ref;
 }
 
-/// An lbmpc::Lstm whose outputs are multiplied by `scale`.
-class ScaledLstm : public lbmpc::ResidualModel {
- public:
-  ScaledLstm(const lbmpc::Lstm& lstm, double scale) : model_(lstm), scale_(scale) {}
-  const lbmpc::ResidualModelInfo& info() const override { return model_.info(); }
-  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
-    model_.predict_into(window, out);
-    out *= scale_;
-  }
-
- private:
-  lbmpc::LstmResidualModel model_;
-  double scale_;
-};
-
 volatile float flush_sink = 0.0f;
 
 struct Percentiles {
@@ -77,39 +63,63 @@ float stream_through(const std::vector<float>& buffer) {
   return sum;
 }
 
-/// Closed loop of `steps` samples; if `flush` is given it is streamed through the cache before every step,
-/// outside the timed region.
-RunResult run(lbmpc::Controller& controller, int steps, const std::vector<float>* flush = nullptr) {
-  const lbmpc::FlexibleArm& arm = controller.nominal();
-  const int H = controller.settings().horizon;
-  const double dt = controller.settings().dt;
-  const Eigen::MatrixXd circle = default_circle(steps + H + 1, dt);
-  lbmpc::ArmWorkspace plant_ws(arm);
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx()), x_next = x;
-  Eigen::Vector2d tip;
-  Eigen::MatrixXd window(H, 2);
-  controller.reset(x, Eigen::Vector2d::Zero());
-  RunResult r;
-  double squared_error = 0.0;
-  for (int k = 0; k < steps; ++k) {
-    window = circle.middleRows(k + 1, H);
+/// A controller tracking the default circle on the nominal arm (its own plant state), one timed step at a time.
+class ClosedLoop {
+ public:
+  ClosedLoop(lbmpc::Controller& controller, int samples)
+      : controller_(controller),
+        arm_(controller.nominal()),
+        horizon_(controller.settings().horizon),
+        circle_(default_circle(samples + horizon_ + 1, controller.settings().dt)),
+        plant_ws_(arm_),
+        x_(Eigen::VectorXd::Zero(arm_.nx())),
+        x_next_(x_),
+        window_(horizon_, 2) {
+    controller_.reset(x_, Eigen::Vector2d::Zero());
+  }
+  /// One step (streaming `flush` through the cache first, untimed, if given); appends its times to `r`.
+  void step(RunResult& r, const std::vector<float>* flush = nullptr) {
+    window_ = circle_.middleRows(k_ + 1, horizon_);
     if (flush) flush_sink = stream_through(*flush);
     const auto start = std::chrono::steady_clock::now();
-    const Eigen::Vector2d u = controller.step(x, window);
+    const Eigen::Vector2d u = controller_.step(x_, window_);
     const double elapsed = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
-    const lbmpc::StepInfo& info = controller.info();
+    const lbmpc::StepInfo& info = controller_.info();
     r.total.push_back(elapsed);
     r.lstm.push_back(info.time_lstm_us);
     r.condense.push_back(info.time_condense_us);
     r.qp.push_back(info.time_qp_us);
     r.iterations.push_back(info.qp_iterations);
     r.fallbacks += info.fallback;
-    arm.step_into(x, u, dt, 1, x_next, plant_ws);
-    x.swap(x_next);
-    arm.tip_position_into(x, tip);
-    squared_error += (tip - circle.row(k + 1).transpose()).squaredNorm();
+    arm_.step_into(x_, u, controller_.settings().dt, 1, x_next_, plant_ws_);
+    x_.swap(x_next_);
+    arm_.tip_position_into(x_, tip_);
+    squared_error_ += (tip_ - circle_.row(k_ + 1).transpose()).squaredNorm();
+    ++k_;
+    r.rmse = std::sqrt(squared_error_ / k_);
   }
-  r.rmse = std::sqrt(squared_error / steps);
+  /// Samples left before the end of the reference.
+  int remaining() const { return static_cast<int>(circle_.rows()) - horizon_ - 1 - k_; }
+
+ private:
+  lbmpc::Controller& controller_;
+  const lbmpc::FlexibleArm& arm_;
+  int horizon_;
+  Eigen::MatrixXd circle_;
+  lbmpc::ArmWorkspace plant_ws_;
+  Eigen::VectorXd x_, x_next_;
+  Eigen::Vector2d tip_;
+  Eigen::MatrixXd window_;
+  int k_ = 0;
+  double squared_error_ = 0.0;
+};
+
+/// Closed loop of `steps` samples; if `flush` is given it is streamed through the cache before every step,
+/// outside the timed region.
+RunResult run(lbmpc::Controller& controller, int steps, const std::vector<float>* flush = nullptr) {
+  ClosedLoop loop(controller, steps);
+  RunResult r;
+  for (int k = 0; k < steps; ++k) loop.step(r, flush);
   return r;
 }
 
@@ -149,6 +159,48 @@ void print_result(const std::string& name, int horizon, const RunResult& r, doub
 
 }  // namespace
 
+double rest_p50(const RunResult& r) {
+  std::vector<double> rest(r.total.size());
+  for (std::size_t i = 0; i < rest.size(); ++i) rest[i] = r.total[i] - r.lstm[i];
+  return percentiles(rest).p50;
+}
+
+/// The non-LSTM part ("rest" = total - LSTM) of LB-MPC against nominal MPC, measured in one run: the controllers
+/// take turns in blocks (12 steps of each nominal variant, of which the first 2 only refill the caches the LB-MPC
+/// blocks evicted and are not counted; 3 steps of each LB-MPC variant), so drifts in the machine's speed hit all
+/// of them alike. Variants: nominal MPC, nominal MPC with `flush` streamed through the cache before each step,
+/// LB-MPC with `lstm`, and LB-MPC without prefetching its working set after the LSTM. Prints a JSON object.
+void compare_rest(const lbmpc::FlexibleArm& arm, const lbmpc::Lstm& lstm, int horizon, int rounds,
+                  const std::vector<float>& flush) {
+  constexpr int kNominalBlock = 12, kRefillSteps = 2, kLstmBlock = 3;
+  lbmpc::MpcSettings settings;
+  settings.horizon = horizon;
+  settings.allow_fingerprint_mismatch = true;
+  lbmpc::MpcSettings no_prefetch = settings;
+  no_prefetch.prefetch_working_set = false;
+  lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm),
+      lbmpc_no_prefetch(arm, no_prefetch, lstm);
+  ClosedLoop nominal_loop(nominal, rounds * kNominalBlock), flushed_loop(flushed, rounds * kNominalBlock),
+      lbmpc_loop(lbmpc, rounds * kLstmBlock), no_prefetch_loop(lbmpc_no_prefetch, rounds * kLstmBlock);
+  RunResult nominal_r, flushed_r, lbmpc_r, no_prefetch_r, refill;
+  for (int round = 0; round < rounds; ++round) {
+    for (int k = 0; k < kNominalBlock; ++k) nominal_loop.step(k < kRefillSteps ? refill : nominal_r);
+    for (int k = 0; k < kNominalBlock; ++k) flushed_loop.step(flushed_r, &flush);
+    for (int k = 0; k < kLstmBlock; ++k) lbmpc_loop.step(lbmpc_r);
+    for (int k = 0; k < kLstmBlock; ++k) no_prefetch_loop.step(no_prefetch_r);
+  }
+  const double nominal_us = percentiles(nominal_r.total).p50, flushed_us = percentiles(flushed_r.total).p50;
+  const double rest_us = rest_p50(lbmpc_r), no_prefetch_us = rest_p50(no_prefetch_r);
+  std::printf("  \"rest_comparison\": {\"horizon\": %d, \"rounds\": %d, \"lstm_hidden\": %d,\n", horizon, rounds,
+              lstm.hidden());
+  std::printf("    \"nominal_total_p50_us\": %.1f, \"nominal_l2_flushed_total_p50_us\": %.1f,\n", nominal_us, flushed_us);
+  std::printf("    \"lbmpc_rest_p50_us\": %.1f, \"lbmpc_no_prefetch_rest_p50_us\": %.1f, \"lbmpc_lstm_p50_us\": %.1f,\n",
+              rest_us, no_prefetch_us, percentiles(lbmpc_r.lstm).p50);
+  std::printf("    \"rest_over_nominal\": %.3f, \"rest_over_nominal_l2_flushed\": %.3f, "
+              "\"no_prefetch_rest_over_nominal\": %.3f, \"nominal_l2_flushed_over_nominal\": %.3f}\n",
+              rest_us / nominal_us, rest_us / flushed_us, no_prefetch_us / nominal_us, flushed_us / nominal_us);
+}
+
 int main(int argc, char** argv) {
   int steps = 2000;
   std::string model_path, only;
@@ -187,17 +239,16 @@ int main(int argc, char** argv) {
   struct Variant {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
-    double output_scale;
     bool flush_before_step;
   };
   std::vector<Variant> variants;
-  variants.push_back({"nominal", nullptr, 1.0, false});
+  variants.push_back({"nominal", nullptr, false});
   // Nominal MPC starting every step with the L2 cache cleared the way LB-MPC hidden 512's weights clear it:
   // the floor for "the rest" of that controller.
-  variants.push_back({"nominal_l2_flushed", nullptr, 1.0, true});
+  variants.push_back({"nominal_l2_flushed", nullptr, true});
   try {
     if (!model_path.empty()) {
-      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), 1.0, false});
+      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), false});
     } else {
       for (int hidden : {64, 512}) {
         lbmpc::LstmMetadata meta;
@@ -209,7 +260,7 @@ int main(int argc, char** argv) {
         meta.dt = 0.01;
         meta.nominal_fingerprint = arm.params().fingerprint();
         variants.push_back({"lbmpc_hidden_" + std::to_string(hidden),
-                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42)), 1e-6, false});
+                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42, 1e-6)), false});
       }
     }
   } catch (const std::exception& e) {
@@ -235,9 +286,8 @@ int main(int argc, char** argv) {
       lbmpc::MpcSettings settings;
       settings.horizon = horizons[h];
       settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
-      std::unique_ptr<lbmpc::ResidualModel> residual;
-      if (variants[v].lstm) residual = std::make_unique<ScaledLstm>(*variants[v].lstm, variants[v].output_scale);
-      auto controller = std::make_unique<lbmpc::Controller>(arm, settings, std::move(residual));
+      auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
+                                         : std::make_unique<lbmpc::Controller>(arm, settings);
       const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;
       run(*controller, 20, flush);  // warm-up (caches, branch predictors)
       const RunResult r = run(*controller, steps, flush);
@@ -245,6 +295,18 @@ int main(int argc, char** argv) {
       std::fflush(stdout);
     }
   }
-  std::printf("  ]\n}\n");
+  // The rest of the largest LB-MPC against nominal MPC, interleaved, at H = 20 (or the one --horizon).
+  const lbmpc::Lstm* largest = nullptr;
+  for (const Variant& v : variants) {
+    if (v.lstm && (!largest || v.lstm->weight_bytes() > largest->weight_bytes())) largest = v.lstm.get();
+  }
+  if (largest) {
+    const int horizon = std::find(horizons.begin(), horizons.end(), 20) != horizons.end() ? 20 : horizons.front();
+    std::printf("  ],\n");
+    compare_rest(arm, *largest, horizon, std::clamp(steps / 25, 10, 40), flush_buffer);
+    std::printf("}\n");
+  } else {
+    std::printf("  ]\n}\n");
+  }
   return 0;
 }

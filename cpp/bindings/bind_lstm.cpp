@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <pybind11/eigen.h>
 #include <pybind11/stl.h>
 
@@ -35,7 +36,7 @@ void bind_lstm(py::module_& m) {
       .def_static(
           "random",
           [](const std::string& feature_set, int nx, int window, int hidden, int layers, double dt,
-             const std::string& nominal_fingerprint, std::uint64_t seed) {
+             const std::string& nominal_fingerprint, std::uint64_t seed, double output_scale) {
             LstmMetadata meta;
             meta.feature_set = feature_set;
             meta.nx = nx;
@@ -44,14 +45,29 @@ void bind_lstm(py::module_& m) {
             meta.layers = layers;
             meta.dt = dt;
             meta.nominal_fingerprint = nominal_fingerprint;
-            return Lstm::random(meta, seed);
+            return Lstm::random(meta, seed, output_scale);
           },
           py::kw_only(), py::arg("feature_set") = "paper", py::arg("nx") = 8, py::arg("window") = 5,
           py::arg("hidden") = 64, py::arg("layers") = 2, py::arg("dt") = 0.01, py::arg("nominal_fingerprint") = "",
-          py::arg("seed") = 0, "Random weights and normalization (benchmarks, tests).")
+          py::arg("seed") = 0, py::arg("output_scale") = 1.0,
+          "Random weights and normalization (benchmarks, tests); output_scale (> 0) multiplies every output.")
       .def(
           "save", [](const Lstm& self, const py::object& path) { self.save(path_string(path)); }, py::arg("path"),
           "Write the model in the format load() reads.")
+      .def(
+          "predict_autoregressive",
+          [](Lstm& self, const py::object& rows, int count, int feedback_column) {
+            Eigen::MatrixXd matrix = to_matrix(rows, "rows", -1, self.n_in());
+            Eigen::MatrixXd outputs(self.n_out(), std::max(count, 1));
+            self.predict_autoregressive_into(matrix, count, feedback_column, outputs);
+            return py::make_tuple(Eigen::MatrixXd(outputs.transpose()), matrix);
+          },
+          py::arg("rows"), py::arg("count"), py::arg("feedback_column"),
+          "count windows over rows (>= count + window - 1, n_in): window l = rows l..l+window-1; its output is "
+          "fed back into row l+window, columns feedback_column.. (if it exists). Returns (outputs (count, n_out), "
+          "rows with the feedback).")
+      .def_property_readonly("uses_wavefront", &Lstm::uses_wavefront,
+                             "predict_autoregressive batches the windows (a layer too large for the cache)")
       .def(
           "predict",
           [](Lstm& self, const py::object& window) {

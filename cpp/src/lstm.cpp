@@ -6,6 +6,7 @@
 #endif
 #include "lbmpc/lstm.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <set>
@@ -175,6 +176,71 @@ void multiply_add(const Eigen::MatrixXf& w, const float* x, const float* add, fl
       for (Eigen::Index k = 0; k < depth; ++k) sum += w(r, k) * x[t * depth + k];
       out[t * rows + r] = sum;
     }
+  }
+}
+
+// Row-panel layout of a large layer's matrix for the wavefront: panel b = rows b R .. b R + R - 1 (R =
+// kPanelPackets packets), column after column, so that one panel is one contiguous stream and its R x depth
+// weights meet all the wavefront's columns while in registers. Rows must be a multiple of R.
+constexpr int kPanelPackets = kPacket >= 16 ? 4 : 2;
+constexpr int kMaxPanelColumns = kPacket >= 16 ? 6 : 4;  // accumulators: kPanelPackets x columns registers
+constexpr Eigen::Index kPanelRows = kPanelPackets * kPacket;
+
+Eigen::VectorXf pack_row_panels(const Eigen::MatrixXf& w) {
+  const Eigen::Index rows = w.rows(), depth = w.cols();
+  Eigen::VectorXf panels(w.size());
+  for (Eigen::Index r0 = 0; r0 < rows; r0 += kPanelRows) {
+    for (Eigen::Index k = 0; k < depth; ++k) {
+      panels.segment(r0 * depth + k * kPanelRows, kPanelRows) = w.col(k).segment(r0, kPanelRows);
+    }
+  }
+  return panels;
+}
+
+// out(:, j) += w x(:, j) for the Columns columns j (column-major, leading dimensions x_ld and out_ld).
+template <int Columns>
+void panel_multiply_add_columns(const float* panels, Eigen::Index rows, Eigen::Index depth, const float* x,
+                                Eigen::Index x_ld, float* out, Eigen::Index out_ld) {
+  using namespace Eigen::internal;
+  for (Eigen::Index r0 = 0; r0 < rows; r0 += kPanelRows) {
+    const float* w = panels + r0 * depth;
+    Packet acc[Columns][kPanelPackets];
+    for (int j = 0; j < Columns; ++j) {
+      for (int i = 0; i < kPanelPackets; ++i) acc[j][i] = ploadu<Packet>(out + j * out_ld + r0 + i * kPacket);
+    }
+    for (Eigen::Index k = 0; k < depth; ++k, w += kPanelRows) {
+      Packet wk[kPanelPackets];
+      for (int i = 0; i < kPanelPackets; ++i) wk[i] = ploadu<Packet>(w + i * kPacket);
+      for (int j = 0; j < Columns; ++j) {
+        const Packet xk = pset1<Packet>(x[j * x_ld + k]);
+        for (int i = 0; i < kPanelPackets; ++i) acc[j][i] = pmadd(wk[i], xk, acc[j][i]);
+      }
+    }
+    for (int j = 0; j < Columns; ++j) {
+      for (int i = 0; i < kPanelPackets; ++i) pstoreu(out + j * out_ld + r0 + i * kPacket, acc[j][i]);
+    }
+  }
+}
+
+// panel_multiply_add_columns with Columns = columns (1 <= columns <= MaxColumns), chosen at run time.
+template <int MaxColumns>
+void panel_multiply_add_dispatch(Eigen::Index columns, const float* panels, Eigen::Index rows, Eigen::Index depth,
+                                 const float* x, float* out) {
+  if (columns == MaxColumns) {
+    panel_multiply_add_columns<MaxColumns>(panels, rows, depth, x, depth, out, rows);
+  } else if constexpr (MaxColumns > 1) {
+    panel_multiply_add_dispatch<MaxColumns - 1>(columns, panels, rows, depth, x, out);
+  }
+}
+
+// out += w x for x (depth x columns) and out (rows x columns), w as row panels; kMaxPanelColumns columns per pass.
+void panel_multiply_add(const Eigen::VectorXf& panels, Eigen::Index rows, const Eigen::MatrixXf& x,
+                        Eigen::MatrixXf& out) {
+  const Eigen::Index depth = x.rows();
+  for (Eigen::Index j0 = 0; j0 < x.cols(); j0 += kMaxPanelColumns) {
+    const Eigen::Index columns = std::min<Eigen::Index>(kMaxPanelColumns, x.cols() - j0);
+    panel_multiply_add_dispatch<kMaxPanelColumns>(columns, panels.data(), rows, depth, x.data() + j0 * depth,
+                                                  out.data() + j0 * rows);
   }
 }
 
@@ -366,7 +432,11 @@ Lstm Lstm::load(const std::string& path) {
   return model;
 }
 
-Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed) {
+Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed, double output_scale) {
+  if (!std::isfinite(output_scale) || output_scale <= 0.0) {
+    throw std::invalid_argument("Lstm.random: output_scale: expected a finite value > 0, got " +
+                                std::to_string(output_scale));
+  }
   Lstm model;
   model.meta_ = meta;
   const int width = LstmMetadata::feature_width(meta.feature_set, meta.nx);
@@ -400,8 +470,8 @@ Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed) {
   };
   model.x_mean_ = stats(m.n_in, false);
   model.x_std_ = stats(m.n_in, true);
-  model.y_mean_ = stats(m.n_out, false);
-  model.y_std_ = stats(m.n_out, true);
+  model.y_mean_ = output_scale * stats(m.n_out, false);
+  model.y_std_ = output_scale * stats(m.n_out, true);
   model.prepare_layers();
   model.allocate_buffers();
   return model;
@@ -453,9 +523,15 @@ void Lstm::prepare_layers() {
     }
     return packed;
   };
+  uses_wavefront_ = false;
   for (Layer& layer : layers_) {
     const bool resident =
         (layer.w_input.size() + layer.w_recurrent.size()) * sizeof(float) <= kCacheResidentLayerBytes;
+    uses_wavefront_ = uses_wavefront_ || !resident;
+    if (!resident && h4 % kPanelRows == 0) {
+      if (&layer != &layers_.front()) layer.w_input_panels = pack_row_panels(layer.w_input);
+      layer.w_recurrent_panels = pack_row_panels(layer.w_recurrent);
+    }
     if (!resident || h % kPacket != 0) continue;
     layer.w_input_packed = pack(layer.w_input);
     layer.w_recurrent_packed = pack(layer.w_recurrent);
@@ -472,6 +548,10 @@ void Lstm::allocate_buffers() {
   gates_.setZero(4 * h);
   cell_.setZero(h);
   output_.setZero(meta_.n_out);
+  slot_hidden_.assign(layers_.size(), Eigen::MatrixXf::Zero(h, p));
+  slot_cell_.assign(layers_.size(), Eigen::MatrixXf::Zero(h, p));
+  slot_gates_.setZero(4 * h, p);
+  row_projection_.setZero(4 * h);
 }
 
 Eigen::VectorXd Lstm::predict(const Eigen::Ref<const Eigen::MatrixXd>& window) {
@@ -561,6 +641,89 @@ void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::
   output_.noalias() = head_weight_ * sequence_.col(p - 1);
   output_ += head_bias_;
   out = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
+}
+
+void Lstm::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                       Eigen::Ref<Eigen::MatrixXd> outputs) {
+  const int p = meta_.window, n_in = meta_.n_in, n_out = meta_.n_out;
+  const auto fail = [](const std::string& what) {
+    throw std::invalid_argument("Lstm.predict_autoregressive: " + what);
+  };
+  if (count < 1) fail("count: expected >= 1, got " + std::to_string(count));
+  if (rows.cols() != n_in || rows.rows() < count + p - 1) {
+    fail("rows: expected shape (>= count + window - 1 = " + std::to_string(count + p - 1) + ", " +
+         std::to_string(n_in) + "), got (" + std::to_string(rows.rows()) + ", " + std::to_string(rows.cols()) + ")");
+  }
+  if (feedback_column < 0 || feedback_column > n_in - n_out) {
+    fail("feedback_column: expected 0.." + std::to_string(n_in - n_out) + " (n_in - n_out), got " +
+         std::to_string(feedback_column));
+  }
+  if (outputs.rows() != n_out || outputs.cols() != count) {
+    fail("outputs: expected shape (" + std::to_string(n_out) + ", " + std::to_string(count) + "), got (" +
+         std::to_string(outputs.rows()) + ", " + std::to_string(outputs.cols()) + ")");
+  }
+  if (!rows.allFinite()) fail("rows: expected finite values");
+  const auto feed_back = [&](int l) {
+    if (l + p < rows.rows()) rows.row(l + p).segment(feedback_column, n_out) = outputs.col(l).transpose();
+  };
+  if (!uses_wavefront_) {
+    for (int l = 0; l < count; ++l) {
+      predict_into(rows.middleRows(l, p), outputs.col(l));
+      feed_back(l);
+    }
+    return;
+  }
+  // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s (window l at its time step s - l).
+  for (int stage = 0; stage < count + p - 1; ++stage) {
+    if (stage < count) {  // window `stage` starts in its slot from zero state
+      for (std::size_t layer = 0; layer < layers_.size(); ++layer) {
+        slot_hidden_[layer].col(stage % p).setZero();
+        slot_cell_[layer].col(stage % p).setZero();
+      }
+    }
+    input_.col(0) = ((rows.row(stage).transpose() - x_mean_).array() / x_std_.array()).matrix().cast<float>();
+    run_wavefront_stage(std::max(0, stage - p + 1), std::min(count - 1, stage));
+    const int finished = stage - p + 1;
+    if (finished >= 0) {
+      output_.noalias() = head_weight_ * slot_hidden_.back().col(finished % p);
+      output_ += head_bias_;
+      outputs.col(finished) = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
+      feed_back(finished);
+    }
+  }
+}
+
+void Lstm::run_wavefront_stage(int first_window, int last_window) {
+  const Eigen::Index p = meta_.window, h = meta_.hidden;
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    const Layer& layer = layers_[l];
+    Eigen::MatrixXf& hidden = slot_hidden_[l];
+    // Pre-activations of all p slots (inactive ones are computed and ignored): each weight matrix read once.
+    slot_gates_.setZero();
+    if (l == 0) {
+      row_projection_.noalias() = layer.w_input * input_.col(0);
+      row_projection_ += layer.bias;
+    } else if (layer.w_input_panels.size() > 0) {
+      panel_multiply_add(layer.w_input_panels, 4 * h, slot_hidden_[l - 1], slot_gates_);
+    } else {
+      accumulate_projection(layer.w_input, slot_hidden_[l - 1], slot_gates_);
+    }
+    if (layer.w_recurrent_panels.size() > 0) {
+      panel_multiply_add(layer.w_recurrent_panels, 4 * h, hidden, slot_gates_);
+    } else {
+      accumulate_projection(layer.w_recurrent, hidden, slot_gates_);
+    }
+    for (int window = first_window; window <= last_window; ++window) {
+      const Eigen::Index slot = window % p;
+      auto gates = slot_gates_.col(slot);
+      gates += l == 0 ? row_projection_ : layer.bias;
+      gates.head(3 * h) = gates.head(3 * h).array().logistic();
+      gates.tail(h) = gates.tail(h).array().tanh();
+      auto cell = slot_cell_[l].col(slot);
+      cell.array() = gates.segment(h, h).array() * cell.array() + gates.head(h).array() * gates.tail(h).array();
+      hidden.col(slot).array() = gates.segment(2 * h, h).array() * cell.array().tanh();
+    }
+  }
 }
 
 }  // namespace lbmpc

@@ -13,6 +13,15 @@ namespace {
 [[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
 }  // namespace
 
+void ResidualModel::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                                Eigen::Ref<Eigen::MatrixXd> outputs) {
+  const Eigen::Index p = info().window, n_out = info().n_out;
+  for (int l = 0; l < count; ++l) {
+    predict_into(rows.middleRows(l, p), outputs.col(l));
+    if (l + p < rows.rows()) rows.row(l + p).segment(feedback_column, n_out) = outputs.col(l).transpose();
+  }
+}
+
 LstmResidualModel::LstmResidualModel(const Lstm& lstm) : lstm_(lstm) {
   const LstmMetadata& meta = lstm_.metadata();
   info_.feature_set = meta.feature_set;
@@ -99,7 +108,8 @@ void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::Vect
 
 void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
   if (uses_state_) throw std::logic_error("ResidualPredictor.predict_horizon: needs the \"paper\" features");
-  for (int l = 0; l < horizon_; ++l) predict_window(l, u_guess.col(l), horizon_residuals_.col(l));
+  for (int l = 0; l < horizon_; ++l) features_.row(window_ - 1 + l).segment(u_column_, nu_) = u_guess.col(l).transpose();
+  model_->predict_autoregressive_into(features_, horizon_, dx_column_, horizon_residuals_);
 }
 
 void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {

@@ -223,11 +223,18 @@ class Lstm:
         dt: float = 0.01,
         nominal_fingerprint: str = "",
         seed: int = 0,
+        output_scale: float = 1.0,
     ) -> Lstm:
         """
-        Random weights and normalization (benchmarks, tests).
+        Random weights and normalization (benchmarks, tests); output_scale (> 0) multiplies every output.
         """
     def __repr__(self) -> str: ...
+    def predict_autoregressive(
+        self, rows: ArrayLike, count: int, feedback_column: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """
+        count windows over rows (>= count + window - 1, n_in): window l = rows l..l+window-1; its output is fed back into row l+window, columns feedback_column.. (if it exists). Returns (outputs (count, n_out), rows with the feedback).
+        """
     def predict(self, window: ArrayLike) -> NDArray[np.float64]:
         """
         Raw features (window, n_in), oldest row first -> raw residual dx (n_out,).
@@ -240,6 +247,11 @@ class Lstm:
     def dt(self) -> float: ...
     @property
     def feature_set(self) -> str: ...
+    @property
+    def uses_wavefront(self) -> bool:
+        """
+        predict_autoregressive batches the windows (a layer too large for the cache)
+        """
     @property
     def hidden(self) -> int: ...
     @property

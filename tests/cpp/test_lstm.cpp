@@ -145,6 +145,56 @@ TEST(Lstm, PredictIntoReadsARowBlockOfALargerMatrix) {
   EXPECT_EQ(out, lstm.predict(copy));
 }
 
+// The autoregressive pass against count predict() calls with the same feedback, done by hand: equal to float
+// rounding for models that run the wavefront (large layers; p = 7 exceeds one pass of the panel kernel), and
+// bit-identical for a small model (window by window).
+void expect_autoregressive_matches_windows(Lstm& lstm, int count, int feedback_column, double tolerance) {
+  const int p = lstm.window();
+  const Eigen::MatrixXd start = random_window(count + p - 1, lstm.n_in(), 11);
+  Eigen::MatrixXd expected_rows = start, expected(lstm.n_out(), count);
+  for (int l = 0; l < count; ++l) {
+    const Eigen::MatrixXd window = expected_rows.middleRows(l, p);
+    expected.col(l) = lstm.predict(window);
+    if (l + p < expected_rows.rows()) {
+      expected_rows.row(l + p).segment(feedback_column, lstm.n_out()) = expected.col(l).transpose();
+    }
+  }
+  Eigen::MatrixXd rows = start, got(lstm.n_out(), count);
+  lstm.predict_autoregressive_into(rows, count, feedback_column, got);
+  const double scale = expected.cwiseAbs().maxCoeff();
+  EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), tolerance * scale);
+  EXPECT_LE((rows - expected_rows).cwiseAbs().maxCoeff(), tolerance * scale);
+  // The untouched rows and columns stay as they were.
+  EXPECT_EQ(rows.topRows(p), start.topRows(p));
+}
+
+TEST(Lstm, AutoregressivePassMatchesWindowByWindowPrediction) {
+  Lstm large = Lstm::random(metadata("paper", 8, 5, 512, 2), 21);
+  ASSERT_TRUE(large.uses_wavefront());
+  expect_autoregressive_matches_windows(large, 20, 0, 2e-5);
+  expect_autoregressive_matches_windows(large, 1, 0, 2e-5);
+  Lstm deep = Lstm::random(metadata("state", 4, 7, 256, 3), 22);  // 7 columns: two passes of the panel kernel
+  ASSERT_TRUE(deep.uses_wavefront());
+  expect_autoregressive_matches_windows(deep, 9, 4, 2e-5);
+  Lstm small = Lstm::random(metadata("paper", 8, 5, 32, 2), 23);
+  ASSERT_FALSE(small.uses_wavefront());
+  expect_autoregressive_matches_windows(small, 12, 0, 0.0);
+}
+
+TEST(Lstm, AutoregressivePassRejectsBadArguments) {
+  Lstm lstm = Lstm::random(metadata("paper", 8, 5, 8, 1), 0);
+  Eigen::MatrixXd rows = Eigen::MatrixXd::Zero(10, 10), out(8, 6);
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 0, 0, out.leftCols(1)), std::invalid_argument);
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 7, 0, out), std::invalid_argument);  // needs 11 rows
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 6, 3, out), std::invalid_argument);  // 3 + 8 > 10 columns
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 6, -1, out), std::invalid_argument);
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 5, 0, out), std::invalid_argument);  // outputs 8 x 6, not 8 x 5
+  rows(9, 4) = std::nan("");
+  EXPECT_THROW(lstm.predict_autoregressive_into(rows, 6, 0, out), std::invalid_argument);
+  rows(9, 4) = 0.0;
+  EXPECT_NO_THROW(lstm.predict_autoregressive_into(rows, 6, 0, out));
+}
+
 TEST(Lstm, CopiesPredictIndependently) {
   Lstm a = Lstm::random(metadata("paper", 8, 5, 32, 2), 5);
   Lstm b = a;

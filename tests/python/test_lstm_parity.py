@@ -82,3 +82,56 @@ def test_random_model_round_trips_through_save(tmp_path):
     w = np.random.default_rng(1).normal(size=(4, 14))
     np.testing.assert_array_equal(lstm.predict(w), again.predict(w))
     assert again.n_in == 14 and again.nx == 6
+
+
+@pytest.mark.parametrize(("hidden", "layers", "wavefront"), [(512, 2, True), (64, 2, False)])
+def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden, layers, wavefront):
+    # The horizon pass of the controller: window l = rows l..l+4, its output fed back into row l+5's dx columns.
+    nx, window, count = 8, 5, 12
+    torch.manual_seed(hidden)
+    model = ResidualLSTM(nx + 2, nx, hidden=hidden, layers=layers).eval()
+    rng = np.random.default_rng(hidden)
+    norm = Normalization(
+        rng.normal(size=nx + 2), rng.uniform(0.5, 2.0, nx + 2), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
+    )
+    path = export(model, tmp_path / "m.safetensors", norm, {"nx": nx, "window": window})
+    lstm = lbmpc.Lstm.load(path)
+    assert lstm.uses_wavefront == wavefront
+    rows = norm.x_mean + norm.x_std * rng.normal(size=(count + window - 1, nx + 2))
+    expected_rows, expected = rows.copy(), []
+    for stage in range(count):
+        expected.append(torch_reference(model, norm, expected_rows[stage : stage + window]))
+        if stage + window < len(expected_rows):
+            expected_rows[stage + window, :nx] = expected[-1]
+    outputs, fed_back = lstm.predict_autoregressive(rows, count, 0)
+    expected = np.array(expected)
+    assert outputs.shape == (count, nx)
+    atol = 1e-5 * np.max(np.abs(expected))
+    np.testing.assert_allclose(outputs, expected, rtol=1e-5, atol=atol)
+    np.testing.assert_allclose(fed_back, expected_rows, rtol=1e-5, atol=atol)
+
+
+def test_autoregressive_pass_rejects_bad_arguments():
+    lstm = lbmpc.Lstm.random(nx=8, window=5, hidden=16, layers=1)
+    rows = np.zeros((10, 10))
+    with pytest.raises(ValueError, match="count"):
+        lstm.predict_autoregressive(rows, 0, 0)
+    with pytest.raises(ValueError, match="rows: expected shape"):
+        lstm.predict_autoregressive(rows, 7, 0)
+    with pytest.raises(ValueError, match="feedback_column"):
+        lstm.predict_autoregressive(rows, 6, 3)
+    with pytest.raises(ValueError, match="rows"):
+        lstm.predict_autoregressive(np.zeros((10, 9)), 6, 0)
+    rows[9, 4] = np.inf
+    with pytest.raises(ValueError, match="finite"):
+        lstm.predict_autoregressive(rows, 6, 0)
+    with pytest.raises(ValueError, match="output_scale"):
+        lbmpc.Lstm.random(output_scale=0.0)
+
+
+def test_random_output_scale_multiplies_every_output():
+    w = np.random.default_rng(2).normal(size=(5, 10))
+    plain = lbmpc.Lstm.random(nx=8, window=5, hidden=16, layers=1, seed=4).predict(w)
+    scaled = lbmpc.Lstm.random(nx=8, window=5, hidden=16, layers=1, seed=4, output_scale=1e-3).predict(w)
+    np.testing.assert_allclose(scaled, 1e-3 * plain, rtol=1e-12)
+    assert np.max(np.abs(plain)) > 0.1

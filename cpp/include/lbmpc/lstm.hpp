@@ -36,7 +36,8 @@ class Lstm {
   static Lstm load(const std::string& path);
   /// Random weights U(-1/sqrt(hidden), 1/sqrt(hidden)) and a random normalization (benchmarks, tests). n_in and
   /// n_out may be 0 (derived from feature_set and nx) or must match them. std::invalid_argument if meta is bad.
-  static Lstm random(const LstmMetadata& meta, std::uint64_t seed);
+  /// output_scale multiplies the drawn output normalization (mean and spread), i.e. every output.
+  static Lstm random(const LstmMetadata& meta, std::uint64_t seed, double output_scale = 1.0);
   /// Writes the model in the format load() reads (biases summed into bias_ih, bias_hh zero).
   void save(const std::string& path) const;
 
@@ -55,6 +56,18 @@ class Lstm {
   /// Same without checks or allocation; `window` may be a row block of a larger column-major matrix.
   void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out);
 
+  /// `count` autoregressive windows over one matrix of raw feature rows (at least count + p - 1 rows, n_in
+  /// columns): window l = rows l .. l+p-1; its output (n_out) goes to outputs.col(l) (n_out x count) and, if row
+  /// l+p exists, into that row's columns feedback_column .. feedback_column+n_out-1 before the row is read.
+  /// Equal, to float rounding, to `count` predict_into calls with that feedback. If a layer is too large for the
+  /// cache the windows run as a wavefront: stage s advances each of the (up to p) windows that read row s by one
+  /// time step, so every weight matrix is read once per stage (count + p - 1 times) instead of about p times per
+  /// window. Checks shapes, ranges and finiteness (std::invalid_argument); allocates nothing after the checks.
+  void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                   Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// Whether predict_autoregressive_into runs the wavefront (some layer does not fit in the cache).
+  bool uses_wavefront() const { return uses_wavefront_; }
+
  private:
   struct Layer {
     Eigen::MatrixXf w_input;      ///< 4H x n_in(layer), gate rows reordered to [i, f, o, g]
@@ -65,12 +78,19 @@ class Lstm {
     Eigen::VectorXf w_input_packed;      ///< 4H * n_in(layer): per group, per input k, its 4U weights of column k
     Eigen::VectorXf w_recurrent_packed;  ///< 4H * H, same packing
     Eigen::VectorXf bias_grouped;        ///< 4H, unit-group row order
+    // Row panels of a layer too large for the cache (empty otherwise), for the wavefront: panel b = rows b R ..
+    // b R + R - 1 column after column (R = 64 rows with AVX-512), each panel one contiguous stream.
+    Eigen::VectorXf w_input_panels;      ///< 4H * n_in(layer), layers after the first only
+    Eigen::VectorXf w_recurrent_panels;  ///< 4H * H
   };
   Lstm() = default;
   void prepare_layers();  ///< fills the fused form of the layers that qualify (after the weights are set)
   void allocate_buffers();
   /// One layer in the fused form: layer_input (n_in(layer) x p) -> sequence_ (H x p).
   void run_grouped_layer(const Layer& layer, const Eigen::MatrixXf& layer_input);
+  /// One wavefront stage on the normalized row input_.col(0): the windows first..last (slots window % p) advance
+  /// one time step through every layer.
+  void run_wavefront_stage(int first_window, int last_window);
 
   LstmMetadata meta_;
   std::vector<Layer> layers_;
@@ -85,6 +105,11 @@ class Lstm {
   Eigen::VectorXf gates_;        ///< 4H
   Eigen::VectorXf cell_;         ///< H
   Eigen::VectorXf output_;       ///< n_out, normalized prediction
+  bool uses_wavefront_ = false;
+  // Wavefront state: window l lives in slot l % p; per layer, hidden and cell state of each slot.
+  std::vector<Eigen::MatrixXf> slot_hidden_, slot_cell_;  ///< per layer, H x p
+  Eigen::MatrixXf slot_gates_;                            ///< 4H x p
+  Eigen::VectorXf row_projection_;                        ///< 4H, first layer's input projection of the row
 };
 
 }  // namespace lbmpc

@@ -24,6 +24,11 @@ class ResidualModel {
   virtual ~ResidualModel() = default;
   virtual const ResidualModelInfo& info() const = 0;
   virtual void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) = 0;
+  /// `count` windows over rows (count + p - 1 rows at least): window l = rows l .. l+p-1, output to outputs.col(l)
+  /// (n_out x count) and fed back into row l+p, columns feedback_column.. (if that row exists) before it is read.
+  /// The default calls predict_into window by window; a model may batch the windows. Must not allocate.
+  virtual void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                           Eigen::Ref<Eigen::MatrixXd> outputs);
 };
 
 /// The residual LSTM (lbmpc::Lstm, its own copy of the weights and buffers) as a ResidualModel.
@@ -33,6 +38,11 @@ class LstmResidualModel : public ResidualModel {
   const ResidualModelInfo& info() const override { return info_; }
   void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
     lstm_.predict_into(window, out);
+  }
+  /// The Lstm's own autoregressive pass (a wavefront over the windows for a model too large for the cache).
+  void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                   Eigen::Ref<Eigen::MatrixXd> outputs) override {
+    lstm_.predict_autoregressive_into(rows, count, feedback_column, outputs);
   }
 
  private:
@@ -68,8 +78,9 @@ class ResidualPredictor {
                      Eigen::Ref<Eigen::VectorXd> dx_next);
   /// All H stages at once, for the "paper" features only (their windows do not depend on the predicted states):
   /// the same calls as predict_stage for l = 0 .. H-1 with the guessed inputs u_guess (nu x H), results in
-  /// horizon_residuals() (nx x H, column l = dx_{k+l+1}). Running the H windows back to back, before the
-  /// linearization, keeps a large model's weights from evicting the controller's data H times per step.
+  /// horizon_residuals() (nx x H, column l = dx_{k+l+1}), through the model's predict_autoregressive_into (the
+  /// LSTM batches the windows when it is large). Running the H windows back to back, before the linearization,
+  /// keeps a large model's weights from evicting the controller's data H times per step.
   /// Throws std::logic_error for the "state" features.
   void predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess);
   const Eigen::MatrixXd& horizon_residuals() const { return horizon_residuals_; }  ///< nx x H
