@@ -75,4 +75,20 @@ TEST(LstmNoAlloc, PredictIntoDoesNotAllocate) {
   }
 }
 
+TEST(LstmNoAlloc, AutoregressivePassDoesNotAllocate) {
+  for (const auto& m : {metadata(8, 5, 512, 2), metadata(8, 7, 256, 3), metadata(8, 5, 64, 2)}) {
+    lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1);
+    const int count = 20;
+    Eigen::MatrixXd rows = Eigen::MatrixXd::Random(count + m.window - 1, lstm.n_in());
+    Eigen::MatrixXd outputs(lstm.n_out(), count);
+    const long before = g_allocations.load();
+    Eigen::internal::set_is_malloc_allowed(false);
+    for (int k = 0; k < 2; ++k) lstm.predict_autoregressive_into(rows, count, 0, outputs);
+    Eigen::internal::set_is_malloc_allowed(true);
+    EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden;
+    EXPECT_EQ(lstm.uses_wavefront(), m.hidden >= 256) << "hidden " << m.hidden;
+    EXPECT_TRUE(outputs.allFinite());
+  }
+}
+
 }  // namespace
