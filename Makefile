@@ -14,7 +14,7 @@ OSQP_MARKER := third_party/osqp-0.6.7.post3/osqp_sources/src/osqp.c
 CPP_SOURCES := $(shell find cpp tests/cpp bench cmake -type f 2>/dev/null) CMakeLists.txt pyproject.toml
 export MPLBACKEND := Agg
 
-.PHONY: demo test setup build system-deps osqp-sources test-cpp test-asan test-python lint bench bench-lstm clean
+.PHONY: demo test setup build system-deps osqp-sources test-cpp test-asan test-python lint bench bench-lstm bench-cache clean
 
 demo: build
 	$(VENV)/bin/lbmpc reproduce --config configs/paper.toml --out results
@@ -84,6 +84,9 @@ bench: build
 
 bench-lstm: build
 	$(BUILD)/bench/lstm_latency && $(VPY) bench/lstm_vs_torch.py --build $(BUILD)
+
+bench-cache: build
+	$(BUILD)/bench/cache_bypass
 
 clean:
 	rm -rf build $(VENV)/.lbmpc-stamps
