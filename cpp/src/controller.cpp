@@ -216,9 +216,13 @@ void Controller::roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& ls
   lin_.states.col(0) = x;
   lin_.u_prev = u_prev_;
   lin_.u_guess = plan_u_;
+  if (predictor_ && predictor_->uses_state()) {
+    roll_out_with_state_features(lstm_seconds);
+    return;
+  }
   // The "paper" features do not depend on the predicted states: all H windows first, so a large model's
   // weights evict the linearization's data once per step instead of once per stage.
-  const bool residuals_first = predictor_ && !predictor_->uses_state();
+  const bool residuals_first = predictor_ != nullptr;
   const bool warm = residuals_first && settings_.prefetch_working_set;
   if (residuals_first) {
     const auto start = Clock::now();
@@ -231,19 +235,38 @@ void Controller::roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& ls
   if (warm) warmer_.prefetch_lines(2 * slice);
   for (int l = 0; l < horizon_; ++l) {
     if (warm && l > 0) warmer_.prefetch_lines(slice);
-    arm_.linearize_into(lin_.states.col(l), lin_.u_guess.col(l), settings_.dt, settings_.substeps,
-                        lin_.states.col(l + 1), lin_.A_block(l), lin_.B_block(l), ws_);
-    if (residuals_first) {
-      lin_.states.col(l + 1) += predictor_->horizon_residuals().col(l);
-    } else if (predictor_) {
-      const auto start = Clock::now();
-      predictor_->predict_stage(l, lin_.states.col(l), lin_.u_guess.col(l), residual_);
-      lin_.states.col(l + 1) += residual_;
-      lstm_seconds += seconds_since(start);
-    }
-    arm_.tip_position_into(lin_.states.col(l + 1), lin_.tip.col(l));
-    arm_.tip_jacobian_into(lin_.states.col(l + 1), lin_.tip_jacobian_block(l));
+    linearize_stage(l);
+    if (residuals_first) lin_.states.col(l + 1) += predictor_->horizon_residuals().col(l);
+    linearize_tip(l);
   }
+}
+
+void Controller::roll_out_with_state_features(double& lstm_seconds) {
+  // The row of sample k+l needs the predicted state x_{k+l}, so the model's stages and the linearization
+  // alternate: once stage l's residual is out, x_{k+l+1} follows and goes into its row before that row is read.
+  auto start = Clock::now();
+  predictor_->begin_horizon(lin_.u_guess);
+  for (int stage = 0; stage < predictor_->horizon_stages(); ++stage) {
+    const int l = predictor_->advance_horizon(stage);
+    if (l < 0) continue;
+    lstm_seconds += seconds_since(start);
+    linearize_stage(l);
+    lin_.states.col(l + 1) += predictor_->horizon_residuals().col(l);
+    linearize_tip(l);
+    start = Clock::now();
+    predictor_->set_predicted_state(l + 1, lin_.states.col(l + 1));
+  }
+  lstm_seconds += seconds_since(start);
+}
+
+void Controller::linearize_stage(int l) {
+  arm_.linearize_into(lin_.states.col(l), lin_.u_guess.col(l), settings_.dt, settings_.substeps,
+                      lin_.states.col(l + 1), lin_.A_block(l), lin_.B_block(l), ws_);
+}
+
+void Controller::linearize_tip(int l) {
+  arm_.tip_position_into(lin_.states.col(l + 1), lin_.tip.col(l));
+  arm_.tip_jacobian_into(lin_.states.col(l + 1), lin_.tip_jacobian_block(l));
 }
 
 void Controller::compute_terminal_cost() {

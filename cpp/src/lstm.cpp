@@ -663,34 +663,35 @@ void Lstm::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int cou
          std::to_string(outputs.rows()) + ", " + std::to_string(outputs.cols()) + ")");
   }
   if (!rows.allFinite()) fail("rows: expected finite values");
-  const auto feed_back = [&](int l) {
-    if (l + p < rows.rows()) rows.row(l + p).segment(feedback_column, n_out) = outputs.col(l).transpose();
-  };
-  if (!uses_wavefront_) {
-    for (int l = 0; l < count; ++l) {
-      predict_into(rows.middleRows(l, p), outputs.col(l));
-      feed_back(l);
+  for (int stage = 0; stage < count + p - 1; ++stage) {
+    const int finished = predict_horizon_stage(stage, count, rows, outputs);
+    if (finished >= 0 && finished + p < rows.rows()) {
+      rows.row(finished + p).segment(feedback_column, n_out) = outputs.col(finished).transpose();
     }
-    return;
+  }
+}
+
+int Lstm::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                                Eigen::Ref<Eigen::MatrixXd> outputs) {
+  const int p = meta_.window, finished = stage - p + 1;
+  if (!uses_wavefront_) {
+    if (finished >= 0 && finished < count) predict_into(rows.middleRows(finished, p), outputs.col(finished));
+    return finished >= 0 && finished < count ? finished : -1;
   }
   // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s (window l at its time step s - l).
-  for (int stage = 0; stage < count + p - 1; ++stage) {
-    if (stage < count) {  // window `stage` starts in its slot from zero state
-      for (std::size_t layer = 0; layer < layers_.size(); ++layer) {
-        slot_hidden_[layer].col(stage % p).setZero();
-        slot_cell_[layer].col(stage % p).setZero();
-      }
-    }
-    input_.col(0) = ((rows.row(stage).transpose() - x_mean_).array() / x_std_.array()).matrix().cast<float>();
-    run_wavefront_stage(std::max(0, stage - p + 1), std::min(count - 1, stage));
-    const int finished = stage - p + 1;
-    if (finished >= 0) {
-      output_.noalias() = head_weight_ * slot_hidden_.back().col(finished % p);
-      output_ += head_bias_;
-      outputs.col(finished) = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
-      feed_back(finished);
+  if (stage < count) {  // window `stage` starts in its slot from zero state
+    for (std::size_t layer = 0; layer < layers_.size(); ++layer) {
+      slot_hidden_[layer].col(stage % p).setZero();
+      slot_cell_[layer].col(stage % p).setZero();
     }
   }
+  input_.col(0) = ((rows.row(stage).transpose() - x_mean_).array() / x_std_.array()).matrix().cast<float>();
+  run_wavefront_stage(std::max(0, stage - p + 1), std::min(count - 1, stage));
+  if (finished < 0 || finished >= count) return -1;
+  output_.noalias() = head_weight_ * slot_hidden_.back().col(finished % p);
+  output_ += head_bias_;
+  outputs.col(finished) = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
+  return finished;
 }
 
 void Lstm::run_wavefront_stage(int first_window, int last_window) {

@@ -13,13 +13,12 @@ namespace {
 [[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
 }  // namespace
 
-void ResidualModel::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
-                                                Eigen::Ref<Eigen::MatrixXd> outputs) {
-  const Eigen::Index p = info().window, n_out = info().n_out;
-  for (int l = 0; l < count; ++l) {
-    predict_into(rows.middleRows(l, p), outputs.col(l));
-    if (l + p < rows.rows()) rows.row(l + p).segment(feedback_column, n_out) = outputs.col(l).transpose();
-  }
+int ResidualModel::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
+  const int p = info().window, finished = stage - p + 1;
+  if (finished < 0 || finished >= count) return -1;
+  predict_into(rows.middleRows(finished, p), outputs.col(finished));
+  return finished;
 }
 
 LstmResidualModel::LstmResidualModel(const Lstm& lstm) : lstm_(lstm) {
@@ -108,8 +107,24 @@ void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::Vect
 
 void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
   if (uses_state_) throw std::logic_error("ResidualPredictor.predict_horizon: needs the \"paper\" features");
+  begin_horizon(u_guess);
+  for (int stage = 0; stage < horizon_stages(); ++stage) advance_horizon(stage);
+}
+
+void ResidualPredictor::begin_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
   for (int l = 0; l < horizon_; ++l) features_.row(window_ - 1 + l).segment(u_column_, nu_) = u_guess.col(l).transpose();
-  model_->predict_autoregressive_into(features_, horizon_, dx_column_, horizon_residuals_);
+}
+
+int ResidualPredictor::advance_horizon(int stage) {
+  const int l = model_->predict_horizon_stage(stage, horizon_, features_, horizon_residuals_);
+  if (l >= 0 && l + 1 < horizon_) {
+    features_.row(window_ + l).segment(dx_column_, nx_) = horizon_residuals_.col(l).transpose();
+  }
+  return l;
+}
+
+void ResidualPredictor::set_predicted_state(int l, const Eigen::Ref<const Eigen::VectorXd>& x) {
+  if (uses_state_ && l >= 1 && l < horizon_) features_.row(window_ - 1 + l).head(nx_) = x.transpose();
 }
 
 void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {

@@ -166,11 +166,14 @@ TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
     lbmpc::Controller controller(arm, settings, lstm);
     run_closed_loop_without_allocation(controller, 60);
   }
-  // A model too large for the cache: its windows run as a wavefront (outputs scaled down to keep the loop on track).
-  const lbmpc::Lstm large = lbmpc::Lstm::random(arm_lstm_metadata(arm, "paper", 256), 4, 1e-6);
-  ASSERT_TRUE(large.uses_wavefront());
-  lbmpc::Controller controller(arm, lbmpc::MpcSettings{}, large);
-  run_closed_loop_without_allocation(controller, 30);
+  // Models too large for the cache: their windows run as a wavefront (outputs scaled down to keep the loop on
+  // track), for the "state" features interleaved with the linearization.
+  for (const char* features : {"paper", "state"}) {
+    const lbmpc::Lstm large = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 256), 4, 1e-6);
+    ASSERT_TRUE(large.uses_wavefront());
+    lbmpc::Controller controller(arm, lbmpc::MpcSettings{}, large);
+    run_closed_loop_without_allocation(controller, 30);
+  }
 }
 
 TEST(NoAllocation, FallbackStepDoesNotAllocate) {

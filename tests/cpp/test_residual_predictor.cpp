@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "lbmpc/lstm.hpp"
 #include "lbmpc/residual_predictor.hpp"
 
 namespace {
@@ -165,6 +166,71 @@ TEST(ResidualPredictor, HorizonAtOnceEqualsStageByStage) {
   for (std::size_t i = 0; i < seen_stages.size(); ++i) EXPECT_EQ(seen_horizon[i], seen_stages[i]) << "window " << i;
   // The predictions feed the next windows: the residual column of window 2's last row is stage 1's output.
   EXPECT_EQ(seen_horizon[2].row(p - 1).head(nx), stage_outputs.col(1).transpose());
+}
+
+// The horizon of the "state" features stage by stage (the controller's order: a window's residual, then the next
+// predicted state into its row) against predict_stage, with a made-up linear step x_{l+1} = 0.5 x_l + B u_l + dx_l.
+// Returns the residuals of both flows (nx x H each).
+std::pair<Eigen::MatrixXd, Eigen::MatrixXd> state_feature_horizons(ResidualPredictor& by_stage,
+                                                                   ResidualPredictor& by_wave, int nx, int H) {
+  const int nu = 2;
+  Eigen::MatrixXd u_guess(nu, H), gain = Eigen::MatrixXd::Constant(nx, nu, 0.1);
+  for (int l = 0; l < H; ++l) u_guess.col(l) << 0.1 * l, -0.3 + 0.05 * l;
+  const Eigen::VectorXd x0 = Eigen::VectorXd::LinSpaced(nx, 0.5, 1.5);
+  for (ResidualPredictor* predictor : {&by_stage, &by_wave}) {
+    predictor->reset(x0, Eigen::Vector2d(0.2, -0.1));
+    predictor->begin_sample(x0 * 1.1, Eigen::VectorXd::Constant(nx, 0.01), true);
+  }
+  Eigen::MatrixXd stage_outputs(nx, H);
+  Eigen::VectorXd x = x0 * 1.1, out(nx);
+  for (int l = 0; l < H; ++l) {
+    by_stage.predict_stage(l, x, u_guess.col(l), out);
+    stage_outputs.col(l) = out;
+    x = 0.5 * x + gain * u_guess.col(l) + out;
+  }
+  by_wave.begin_horizon(u_guess);
+  x = x0 * 1.1;
+  int finished = 0;
+  for (int stage = 0; stage < by_wave.horizon_stages(); ++stage) {
+    const int l = by_wave.advance_horizon(stage);
+    if (l < 0) continue;
+    EXPECT_EQ(l, finished++);
+    x = 0.5 * x + gain * u_guess.col(l) + by_wave.horizon_residuals().col(l);
+    by_wave.set_predicted_state(l + 1, x);
+  }
+  EXPECT_EQ(finished, H);
+  return {stage_outputs, by_wave.horizon_residuals()};
+}
+
+TEST(ResidualPredictor, StateFeatureStagesEqualStageByStage) {
+  const int nx = 2, nu = 2, H = 6, p = 3;
+  std::vector<Eigen::MatrixXd> seen_stages, seen_wave;
+  ResidualPredictor by_stage(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen_stages), nx, nu,
+                             0.01, H, "abc", false);
+  ResidualPredictor by_wave(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen_wave), nx, nu, 0.01,
+                            H, "abc", false);
+  const auto [expected, got] = state_feature_horizons(by_stage, by_wave, nx, H);
+  EXPECT_EQ(got, expected);
+  ASSERT_EQ(seen_wave.size(), seen_stages.size());
+  for (std::size_t i = 0; i < seen_stages.size(); ++i) EXPECT_EQ(seen_wave[i], seen_stages[i]) << "window " << i;
+}
+
+TEST(ResidualPredictor, StateFeatureWavefrontOfALargeLstmEqualsStageByStage) {
+  const int nx = 4, nu = 2, H = 10;
+  lbmpc::LstmMetadata meta;
+  meta.feature_set = "state";
+  meta.nx = nx;
+  meta.window = 5;
+  meta.hidden = 256;
+  meta.layers = 2;
+  meta.nominal_fingerprint = "abc";
+  const lbmpc::Lstm lstm = lbmpc::Lstm::random(meta, 9, 0.1);
+  ASSERT_TRUE(lstm.uses_wavefront());
+  ResidualPredictor by_stage(std::make_unique<lbmpc::LstmResidualModel>(lstm), nx, nu, 0.01, H, "abc", false);
+  ResidualPredictor by_wave(std::make_unique<lbmpc::LstmResidualModel>(lstm), nx, nu, 0.01, H, "abc", false);
+  const auto [expected, got] = state_feature_horizons(by_stage, by_wave, nx, H);
+  EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), 2e-5 * expected.cwiseAbs().maxCoeff());
+  EXPECT_GT(expected.cwiseAbs().maxCoeff(), 1e-3);
 }
 
 TEST(ResidualPredictor, HorizonAtOnceRejectsStateFeatures) {

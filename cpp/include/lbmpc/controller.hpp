@@ -112,6 +112,9 @@ class Controller {
                        const Eigen::Ref<const Eigen::MatrixXd>* state_ref,
                        const Eigen::Ref<const Eigen::MatrixXd>* input_ref);
   void roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& lstm_seconds);
+  void roll_out_with_state_features(double& lstm_seconds);
+  void linearize_stage(int l);  ///< nominal step of stage l along the guess: x_{l+1}, A_l, B_l
+  void linearize_tip(int l);    ///< tip position and Jacobian at x_{l+1}
   void compute_terminal_cost();
   void project_first_move();
   void register_working_set();

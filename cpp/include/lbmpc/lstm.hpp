@@ -65,6 +65,11 @@ class Lstm {
   /// window. Checks shapes, ranges and finiteness (std::invalid_argument); allocates nothing after the checks.
   void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
                                    Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// Stage `stage` (0 .. count+p-2, called in order; 0 starts a horizon) of the same pass, for rows that are
+  /// completed one at a time (the "state" features need the predicted state of each row): rows 0 .. stage must be
+  /// final. Returns the window that finished (stage - p + 1, its output in outputs.col of it) or -1. No checks.
+  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                            Eigen::Ref<Eigen::MatrixXd> outputs);
   /// Whether predict_autoregressive_into runs the wavefront (some layer does not fit in the cache).
   bool uses_wavefront() const { return uses_wavefront_; }
 

@@ -24,11 +24,12 @@ class ResidualModel {
   virtual ~ResidualModel() = default;
   virtual const ResidualModelInfo& info() const = 0;
   virtual void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) = 0;
-  /// `count` windows over rows (count + p - 1 rows at least): window l = rows l .. l+p-1, output to outputs.col(l)
-  /// (n_out x count) and fed back into row l+p, columns feedback_column.. (if that row exists) before it is read.
-  /// The default calls predict_into window by window; a model may batch the windows. Must not allocate.
-  virtual void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
-                                           Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// Stage `stage` (0 .. count+p-2, called in order) of `count` autoregressive windows over `rows` (window l =
+  /// rows l .. l+p-1; rows 0 .. stage are final): returns the window that finished, stage - p + 1, with its output
+  /// in outputs.col of it (n_out x count), or -1. The default predicts that window with predict_into; a model may
+  /// instead advance every window that reads row `stage` at once (the LSTM's wavefront). Must not allocate.
+  virtual int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                                    Eigen::Ref<Eigen::MatrixXd> outputs);
 };
 
 /// The residual LSTM (lbmpc::Lstm, its own copy of the weights and buffers) as a ResidualModel.
@@ -39,10 +40,10 @@ class LstmResidualModel : public ResidualModel {
   void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
     lstm_.predict_into(window, out);
   }
-  /// The Lstm's own autoregressive pass (a wavefront over the windows for a model too large for the cache).
-  void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
-                                   Eigen::Ref<Eigen::MatrixXd> outputs) override {
-    lstm_.predict_autoregressive_into(rows, count, feedback_column, outputs);
+  /// The Lstm's own stages (a wavefront over the windows for a model too large for the cache).
+  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                            Eigen::Ref<Eigen::MatrixXd> outputs) override {
+    return lstm_.predict_horizon_stage(stage, count, rows, outputs);
   }
 
  private:
@@ -78,11 +79,20 @@ class ResidualPredictor {
                      Eigen::Ref<Eigen::VectorXd> dx_next);
   /// All H stages at once, for the "paper" features only (their windows do not depend on the predicted states):
   /// the same calls as predict_stage for l = 0 .. H-1 with the guessed inputs u_guess (nu x H), results in
-  /// horizon_residuals() (nx x H, column l = dx_{k+l+1}), through the model's predict_autoregressive_into (the
-  /// LSTM batches the windows when it is large). Running the H windows back to back, before the linearization,
+  /// horizon_residuals() (nx x H, column l = dx_{k+l+1}), through the model's predict_horizon_stage (the LSTM
+  /// batches the windows when it is large). Running the H windows back to back, before the linearization,
   /// keeps a large model's weights from evicting the controller's data H times per step.
   /// Throws std::logic_error for the "state" features.
   void predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess);
+  /// The horizon stage by stage, for either feature set: begin_horizon puts the guessed inputs u_guess (nu x H) into
+  /// their rows; advance_horizon(s) for s = 0 .. H+p-2 runs stage s of the model and returns the stage l whose
+  /// residual dx_{k+l+1} it finished (in horizon_residuals().col(l), and passed on to the next row) or -1; before
+  /// the stage that reads row p-1+l (l >= 1), set_predicted_state(l, x_{k+l}) must have filled its state ("state"
+  /// features; ignored for "paper"). set_predicted_state(l + 1, ..) may be called right after stage l finished.
+  void begin_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess);
+  int advance_horizon(int stage);
+  void set_predicted_state(int l, const Eigen::Ref<const Eigen::VectorXd>& x);
+  int horizon_stages() const { return horizon_ + window_ - 1; }  ///< H + p - 1
   const Eigen::MatrixXd& horizon_residuals() const { return horizon_residuals_; }  ///< nx x H
   /// Records the input applied at sample k in its row (it enters the history at the next begin_sample).
   void commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied);
