@@ -244,6 +244,17 @@ void panel_multiply_add(const Eigen::VectorXf& panels, Eigen::Index rows, const 
   }
 }
 
+// One LSTM cell step: gates (4H pre-activations [i, f, o, g]) become their activations, cell (H) is updated in
+// place and hidden (H) written: c = f c + i g, h = o tanh(c).
+void update_cell_state(Eigen::Ref<Eigen::VectorXf> gates, Eigen::Ref<Eigen::VectorXf> cell,
+                       Eigen::Ref<Eigen::VectorXf> hidden) {
+  const Eigen::Index h = cell.size();
+  gates.head(3 * h) = gates.head(3 * h).array().logistic();
+  gates.tail(h) = gates.tail(h).array().tanh();
+  cell.array() = gates.segment(h, h).array() * cell.array() + gates.head(h).array() * gates.tail(h).array();
+  hidden.array() = gates.segment(2 * h, h).array() * cell.array().tanh();
+}
+
 // Unit-group layout: canonical row b H + u (gate block b of [i, f, o, g], unit u) goes to row
 // (u / kPacket) 4 kPacket + b kPacket + u % kPacket, so the four gates of kPacket consecutive units are 4 packets.
 Eigen::Index grouped_row(Eigen::Index row, Eigen::Index hidden) {
@@ -632,13 +643,14 @@ void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::
           gates_ += projection_.col(t);
         }
       }
-      gates_.head(3 * h) = gates_.head(3 * h).array().logistic();
-      gates_.tail(h) = gates_.tail(h).array().tanh();
-      cell_.array() = gates_.segment(h, h).array() * cell_.array() + gates_.head(h).array() * gates_.tail(h).array();
-      sequence_.col(t).array() = gates_.segment(2 * h, h).array() * cell_.array().tanh();
+      update_cell_state(gates_, cell_, sequence_.col(t));
     }
   }
-  output_.noalias() = head_weight_ * sequence_.col(p - 1);
+  head_into(sequence_.col(p - 1), out);
+}
+
+void Lstm::head_into(const Eigen::Ref<const Eigen::VectorXf>& last_hidden, Eigen::Ref<Eigen::VectorXd> out) {
+  output_.noalias() = head_weight_ * last_hidden;
   output_ += head_bias_;
   out = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
 }
@@ -674,9 +686,10 @@ void Lstm::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int cou
 int Lstm::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
                                 Eigen::Ref<Eigen::MatrixXd> outputs) {
   const int p = meta_.window, finished = stage - p + 1;
+  const bool finishes = finished >= 0 && finished < count;
   if (!uses_wavefront_) {
-    if (finished >= 0 && finished < count) predict_into(rows.middleRows(finished, p), outputs.col(finished));
-    return finished >= 0 && finished < count ? finished : -1;
+    if (finishes) predict_into(rows.middleRows(finished, p), outputs.col(finished));
+    return finishes ? finished : -1;
   }
   // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s (window l at its time step s - l).
   if (stage < count) {  // window `stage` starts in its slot from zero state
@@ -687,10 +700,8 @@ int Lstm::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eig
   }
   input_.col(0) = ((rows.row(stage).transpose() - x_mean_).array() / x_std_.array()).matrix().cast<float>();
   run_wavefront_stage(std::max(0, stage - p + 1), std::min(count - 1, stage));
-  if (finished < 0 || finished >= count) return -1;
-  output_.noalias() = head_weight_ * slot_hidden_.back().col(finished % p);
-  output_ += head_bias_;
-  outputs.col(finished) = (output_.cast<double>().array() * y_std_.array() + y_mean_.array()).matrix();
+  if (!finishes) return -1;
+  head_into(slot_hidden_.back().col(finished % p), outputs.col(finished));
   return finished;
 }
 
@@ -716,13 +727,8 @@ void Lstm::run_wavefront_stage(int first_window, int last_window) {
     }
     for (int window = first_window; window <= last_window; ++window) {
       const Eigen::Index slot = window % p;
-      auto gates = slot_gates_.col(slot);
-      gates += l == 0 ? row_projection_ : layer.bias;
-      gates.head(3 * h) = gates.head(3 * h).array().logistic();
-      gates.tail(h) = gates.tail(h).array().tanh();
-      auto cell = slot_cell_[l].col(slot);
-      cell.array() = gates.segment(h, h).array() * cell.array() + gates.head(h).array() * gates.tail(h).array();
-      hidden.col(slot).array() = gates.segment(2 * h, h).array() * cell.array().tanh();
+      slot_gates_.col(slot) += l == 0 ? row_projection_ : layer.bias;
+      update_cell_state(slot_gates_.col(slot), slot_cell_[l].col(slot), hidden.col(slot));
     }
   }
 }

@@ -96,6 +96,8 @@ class Lstm {
   /// One wavefront stage on the normalized row input_.col(0): the windows first..last (slots window % p) advance
   /// one time step through every layer.
   void run_wavefront_stage(int first_window, int last_window);
+  /// Linear head and inverse z-score of the last layer's hidden state (H) -> raw output (n_out).
+  void head_into(const Eigen::Ref<const Eigen::VectorXf>& last_hidden, Eigen::Ref<Eigen::VectorXd> out);
 
   LstmMetadata meta_;
   std::vector<Layer> layers_;

@@ -1,9 +1,9 @@
 #pragma once
 #include <Eigen/Core>
-
-#include "lbmpc/cache_warmer.hpp"
 #include <string>
 #include <vector>
+
+#include "lbmpc/cache_warmer.hpp"
 
 namespace lbmpc {
 
