@@ -56,6 +56,8 @@ add_library(lbmpc_core STATIC
   cpp/src/osqp_qp.cpp
   cpp/src/inverse_kinematics.cpp
   cpp/src/riccati.cpp
+  cpp/src/residual_model.cpp
+  cpp/src/lstm_residual_model.cpp
   cpp/src/residual_predictor.cpp
   cpp/src/controller.cpp
 )
@@ -71,6 +73,8 @@ if(LBMPC_BUILD_PYTHON)
   pybind11_add_module(_core
     cpp/bindings/module.cpp
     cpp/bindings/bind_arm.cpp
+    cpp/bindings/bind_residual.cpp
+    cpp/bindings/python_residual_model.cpp
     cpp/bindings/bind_lstm.cpp
     cpp/bindings/bind_controller.cpp
   )

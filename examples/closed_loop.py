@@ -13,7 +13,7 @@ from lbmpc.reference import circle_reference, horizon_window
 nominal = lbmpc.FlexibleArm(lbmpc.ArmParams())
 plant = ActualPlant(lbmpc.ArmParams().perturbed(level=0.2, seed=0), dt=0.01, noise_variance=0.2, seed=0)
 settings = lbmpc.MpcSettings(horizon=20, dt=0.01, u_max=20.0, du_max=1.0)
-controller = lbmpc.Controller(nominal=nominal, settings=settings, lstm=None)  # lstm=lbmpc.Lstm.load(...) for LB-MPC
+controller = lbmpc.Controller(nominal=nominal, settings=settings, residual=None)  # residual=lbmpc.Lstm.load(): LB-MPC
 
 reference = circle_reference()  # (2001, 2): 20 s circle of the tip, starting at rest at (2.0, 0)
 feasible = feasible_reference(nominal, reference)  # offline: a motion of the nominal model along the path (~4 s)

@@ -7,6 +7,7 @@
 #include "lbmpc/lstm.hpp"
 #include "module.hpp"
 #include "numpy_arrays.hpp"
+#include "python_residual_model.hpp"
 
 namespace lbmpc::bindings {
 
@@ -118,17 +119,25 @@ void bind_controller(py::module_& m) {
           [](MpcSettings& s, int v) { s.osqp.check_termination = v; }, "OSQP residual check interval, >= 1");
 
   py::class_<Controller>(m, "Controller",
-                         "Learning-based MPC of the flexible arm (nominal MPC when lstm is None): condensed du-QP, "
+                         "Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, "
                          "real-time iteration, one persistent OSQP workspace.")
-      .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& lstm) {
-             if (lstm.is_none()) return std::make_unique<Controller>(nominal, settings);
-             if (!py::isinstance<Lstm>(lstm)) {
-               throw py::type_error("Controller: lstm must be None or an lbmpc.Lstm, got " +
-                                    std::string(py::str(py::type::of(lstm).attr("__name__"))));
+      .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& residual) {
+             if (residual.is_none()) return std::make_unique<Controller>(nominal, settings);
+             if (py::isinstance<Lstm>(residual)) {
+               return std::make_unique<Controller>(nominal, settings, residual.cast<const Lstm&>());
              }
-             return std::make_unique<Controller>(nominal, settings, lstm.cast<const Lstm&>());
+             if (is_python_residual_model(residual)) {
+               return std::make_unique<Controller>(nominal, settings,
+                                                   std::make_unique<PythonResidualModel>(residual, nominal.nu()));
+             }
+             throw py::type_error(
+                 "Controller: residual must be None, an lbmpc.Lstm or a residual model with a predict(window) method, "
+                 "got " + std::string(py::str(py::type::of(residual).attr("__name__"))));
            }),
-           py::kw_only(), py::arg("nominal"), py::arg("settings") = MpcSettings{}, py::arg("lstm") = py::none())
+           py::kw_only(), py::arg("nominal"), py::arg("settings") = MpcSettings{}, py::arg("residual") = py::none(),
+           "residual: None (nominal MPC), an lbmpc.Lstm, or a Python object with feature_set, window, nx, dt, "
+           "nominal_fingerprint and predict(window (p, n_in)) -> (nx,) (and optionally row_jacobian(window) -> "
+           "(d_x, d_u)); a Python model takes the GIL at every prediction (experiments and tests, not real time).")
       .def_property_readonly(
           "settings", [](const Controller& c) { return MpcSettings(c.settings()); }, "a copy of the settings")
       .def_property_readonly(

@@ -3,6 +3,7 @@
 PYBIND11_MODULE(_core, m) {
   m.doc() = "lbmpc C++ core: flexible arm model, LSTM forward pass, condensed MPC with OSQP";
   lbmpc::bindings::bind_arm(m);
+  lbmpc::bindings::bind_residual(m);
   lbmpc::bindings::bind_lstm(m);
   lbmpc::bindings::bind_controller(m);
 }

@@ -13,6 +13,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "lbmpc/residual_model.hpp"
 #include "lbmpc/safetensors.hpp"
 
 namespace lbmpc {
@@ -25,7 +26,6 @@ constexpr Eigen::Index kStreamRowBlock = 4096;
 // run_grouped_layer), otherwise multiply_add. A larger layer streams its input matrix in memory order and uses
 // Eigen's GEMV for the recurrent step (faster from L3/DRAM).
 constexpr std::size_t kCacheResidentLayerBytes = std::size_t{1} << 20;
-constexpr int kMinHidden = 8, kMaxHidden = 1024, kMinLayers = 1, kMaxLayers = 3, kMinWindow = 1, kMaxWindow = 64;
 
 void require_range(const char* name, int value, int lo, int hi) {
   if (value < lo || value > hi) {
@@ -336,24 +336,21 @@ void update_cell(const Packet pre[4], float* cell, float* h) {
 
 }  // namespace
 
-int LstmMetadata::feature_width(const std::string& feature_set, int nx) {
-  if (feature_set == "paper") return nx + 2;
-  if (feature_set == "state") return 2 * nx + 2;
-  return 0;
-}
-
 void LstmMetadata::validate() const {
-  if (feature_width(feature_set, 1) == 0) {
-    throw std::invalid_argument("LstmMetadata.feature_set: expected 'paper' or 'state', got '" + feature_set + "'");
+  using L = LstmLimits;
+  require_range("nx", nx, L::min_nx, L::max_nx);
+  FeatureLayout layout;
+  try {
+    layout = FeatureLayout::of(feature_set, nx);
+  } catch (const std::invalid_argument& error) {
+    throw std::invalid_argument(std::string("LstmMetadata: ") + error.what());
   }
-  require_range("nx", nx, 1, 64);
-  require_range("window", window, kMinWindow, kMaxWindow);
-  require_range("hidden", hidden, kMinHidden, kMaxHidden);
-  require_range("layers", layers, kMinLayers, kMaxLayers);
-  const int width = feature_width(feature_set, nx);
-  if (n_in != width) {
+  require_range("window", window, L::min_window, L::max_window);
+  require_range("hidden", hidden, L::min_hidden, L::max_hidden);
+  require_range("layers", layers, L::min_layers, L::max_layers);
+  if (n_in != layout.width) {
     throw std::invalid_argument("LstmMetadata.n_in: feature set '" + feature_set + "' with nx = " +
-                                std::to_string(nx) + " needs " + std::to_string(width) + ", got " +
+                                std::to_string(nx) + " needs " + std::to_string(layout.width) + ", got " +
                                 std::to_string(n_in));
   }
   if (n_out != nx) {
@@ -450,8 +447,7 @@ Lstm Lstm::random(const LstmMetadata& meta, std::uint64_t seed, double output_sc
   }
   Lstm model;
   model.meta_ = meta;
-  const int width = LstmMetadata::feature_width(meta.feature_set, meta.nx);
-  if (model.meta_.n_in == 0) model.meta_.n_in = width;
+  if (model.meta_.n_in == 0) model.meta_.n_in = FeatureLayout::of(meta.feature_set, meta.nx).width;
   if (model.meta_.n_out == 0) model.meta_.n_out = meta.nx;
   model.meta_.validate();
   const LstmMetadata& m = model.meta_;

@@ -13,24 +13,6 @@ namespace {
 [[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
 }  // namespace
 
-int ResidualModel::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
-  const int p = info().window, finished = stage - p + 1;
-  if (finished < 0 || finished >= count) return -1;
-  predict_into(rows.middleRows(finished, p), outputs.col(finished));
-  return finished;
-}
-
-LstmResidualModel::LstmResidualModel(const Lstm& lstm) : lstm_(lstm) {
-  const LstmMetadata& meta = lstm_.metadata();
-  info_.feature_set = meta.feature_set;
-  info_.window = meta.window;
-  info_.n_in = lstm_.n_in();
-  info_.n_out = lstm_.n_out();
-  info_.dt = meta.dt;
-  info_.nominal_fingerprint = meta.nominal_fingerprint;
-}
-
 ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int nx, int nu, double dt, int horizon,
                                      const std::string& nominal_fingerprint, bool allow_fingerprint_mismatch)
     : model_(std::move(model)), nx_(nx), nu_(nu), horizon_(horizon) {
@@ -39,16 +21,14 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
   if (info.n_out != nx) {
     reject("n_out must equal the nominal model's nx = " + std::to_string(nx) + ", got " + std::to_string(info.n_out));
   }
-  if (info.feature_set == "paper") {
-    uses_state_ = false;
-  } else if (info.feature_set == "state") {
-    uses_state_ = true;
-  } else {
-    reject("feature_set must be \"paper\" or \"state\", got \"" + info.feature_set + "\"");
+  try {
+    layout_ = FeatureLayout::of(info.feature_set, nx, nu);
+  } catch (const std::invalid_argument& error) {
+    reject(error.what());
   }
-  const int expected_n_in = (uses_state_ ? 2 * nx : nx) + nu;
-  if (info.n_in != expected_n_in) {
-    reject("n_in must be " + std::to_string(expected_n_in) + " for feature_set \"" + info.feature_set +
+  uses_state_ = layout_.has_state();
+  if (info.n_in != layout_.width) {
+    reject("n_in must be " + std::to_string(layout_.width) + " for feature_set \"" + info.feature_set +
            "\" with nx = " + std::to_string(nx) + ", got " + std::to_string(info.n_in));
   }
   if (info.window < 1) reject("window must be >= 1, got " + std::to_string(info.window));
@@ -60,17 +40,15 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
            nominal_fingerprint + "\" (trained for other arm parameters; allow_fingerprint_mismatch=True overrides)");
   }
   window_ = info.window;
-  dx_column_ = uses_state_ ? nx : 0;
-  u_column_ = dx_column_ + nx;
   features_ = Eigen::MatrixXd::Zero(window_ - 1 + horizon, info.n_in);
   horizon_residuals_ = Eigen::MatrixXd::Zero(nx, horizon);
 }
 
 void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
   for (int r = 0; r < features_.rows(); ++r) {
-    if (uses_state_) features_.row(r).head(nx_) = x0.transpose();
-    features_.row(r).segment(dx_column_, nx_).setZero();
-    features_.row(r).segment(u_column_, nu_) = u_prev.transpose();
+    if (uses_state_) features_.row(r).segment(layout_.x_column, nx_) = x0.transpose();
+    features_.row(r).segment(layout_.dx_column, nx_).setZero();
+    features_.row(r).segment(layout_.u_column, nu_) = u_prev.transpose();
   }
 }
 
@@ -87,22 +65,22 @@ void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
   if (shift_history) {
     for (int r = 0; r < current; ++r) features_.row(r) = features_.row(r + 1);
   }
-  if (uses_state_) features_.row(current).head(nx_) = x.transpose();
-  features_.row(current).segment(dx_column_, nx_) = dx.transpose();
+  if (uses_state_) features_.row(current).segment(layout_.x_column, nx_) = x.transpose();
+  features_.row(current).segment(layout_.dx_column, nx_) = dx.transpose();
 }
 
 void ResidualPredictor::predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next) {
-  if (l > 0 && uses_state_) features_.row(window_ - 1 + l).head(nx_) = x.transpose();
+  if (l > 0 && uses_state_) features_.row(window_ - 1 + l).segment(layout_.x_column, nx_) = x.transpose();
   predict_window(l, u, dx_next);
 }
 
 void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::VectorXd>& u,
                                        Eigen::Ref<Eigen::VectorXd> dx_next) {
   const int row = window_ - 1 + l;
-  features_.row(row).segment(u_column_, nu_) = u.transpose();
+  features_.row(row).segment(layout_.u_column, nu_) = u.transpose();
   model_->predict_into(features_.middleRows(l, window_), dx_next);
-  if (l + 1 < horizon_) features_.row(row + 1).segment(dx_column_, nx_) = dx_next.transpose();
+  if (l + 1 < horizon_) features_.row(row + 1).segment(layout_.dx_column, nx_) = dx_next.transpose();
 }
 
 void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
@@ -112,23 +90,23 @@ void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>&
 }
 
 void ResidualPredictor::begin_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
-  for (int l = 0; l < horizon_; ++l) features_.row(window_ - 1 + l).segment(u_column_, nu_) = u_guess.col(l).transpose();
+  for (int l = 0; l < horizon_; ++l) features_.row(window_ - 1 + l).segment(layout_.u_column, nu_) = u_guess.col(l).transpose();
 }
 
 int ResidualPredictor::advance_horizon(int stage) {
   const int l = model_->predict_horizon_stage(stage, horizon_, features_, horizon_residuals_);
   if (l >= 0 && l + 1 < horizon_) {
-    features_.row(window_ + l).segment(dx_column_, nx_) = horizon_residuals_.col(l).transpose();
+    features_.row(window_ + l).segment(layout_.dx_column, nx_) = horizon_residuals_.col(l).transpose();
   }
   return l;
 }
 
 void ResidualPredictor::set_predicted_state(int l, const Eigen::Ref<const Eigen::VectorXd>& x) {
-  if (uses_state_ && l >= 1 && l < horizon_) features_.row(window_ - 1 + l).head(nx_) = x.transpose();
+  if (uses_state_ && l >= 1 && l < horizon_) features_.row(window_ - 1 + l).segment(layout_.x_column, nx_) = x.transpose();
 }
 
 void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {
-  features_.row(window_ - 1).segment(u_column_, nu_) = u_applied.transpose();
+  features_.row(window_ - 1).segment(layout_.u_column, nu_) = u_applied.transpose();
 }
 
 }  // namespace lbmpc

@@ -8,7 +8,16 @@ import typing
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__: list[str] = ["ArmParams", "Controller", "FlexibleArm", "Lstm", "MpcSettings"]
+__all__: list[str] = [
+    "FEATURE_SETS",
+    "LSTM_LIMITS",
+    "ArmParams",
+    "Controller",
+    "FeatureLayout",
+    "FlexibleArm",
+    "Lstm",
+    "MpcSettings",
+]
 
 class ArmParams:
     """
@@ -203,6 +212,45 @@ class FlexibleArm:
         a copy of the parameters
         """
 
+class FeatureLayout:
+    """
+    Where a residual model's feature row keeps x_k, dx_k and u_k: the one definition (C++ residual_model.hpp) that the controller and the training code share. Row k: sample k; a window of p rows predicts dx_{k+1}.
+    """
+    @staticmethod
+    def of(feature_set: str, nx: int, nu: int = 2) -> FeatureLayout:
+        """
+        The layout of a feature set ("paper": [dx, u]; "state": [x, dx, u]); ValueError if unknown.
+        """
+    def __repr__(self) -> str: ...
+    @property
+    def dx_column(self) -> int:
+        """
+        first column of dx_k
+        """
+    @property
+    def feature_set(self) -> str: ...
+    @property
+    def has_state(self) -> bool: ...
+    @property
+    def nu(self) -> int: ...
+    @property
+    def nx(self) -> int: ...
+    @property
+    def u_column(self) -> int:
+        """
+        first column of u_k
+        """
+    @property
+    def width(self) -> int:
+        """
+        columns per row (n_in)
+        """
+    @property
+    def x_column(self) -> int:
+        """
+        first column of x_k; -1 if the set has no state
+        """
+
 class Lstm:
     """
     Residual LSTM forward pass (float32): raw feature window (window, n_in) -> raw residual (n_out,).
@@ -229,15 +277,15 @@ class Lstm:
         Random weights and normalization (benchmarks, tests); output_scale (> 0) multiplies every output.
         """
     def __repr__(self) -> str: ...
+    def predict(self, window: ArrayLike) -> NDArray[np.float64]:
+        """
+        Raw features (window, n_in), oldest row first -> raw residual dx (n_out,).
+        """
     def predict_autoregressive(
         self, rows: ArrayLike, count: int, feedback_column: int
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """
         count windows over rows (>= count + window - 1, n_in): window l = rows l..l+window-1; its output is fed back into row l+window, columns feedback_column.. (if it exists). Returns (outputs (count, n_out), rows with the feedback).
-        """
-    def predict(self, window: ArrayLike) -> NDArray[np.float64]:
-        """
-        Raw features (window, n_in), oldest row first -> raw residual dx (n_out,).
         """
     def save(self, path: ArrayLike) -> None:
         """
@@ -247,11 +295,6 @@ class Lstm:
     def dt(self) -> float: ...
     @property
     def feature_set(self) -> str: ...
-    @property
-    def uses_wavefront(self) -> bool:
-        """
-        predict_autoregressive batches the windows (a layer too large for the cache)
-        """
     @property
     def hidden(self) -> int: ...
     @property
@@ -264,6 +307,11 @@ class Lstm:
     def nominal_fingerprint(self) -> str: ...
     @property
     def nx(self) -> int: ...
+    @property
+    def uses_wavefront(self) -> bool:
+        """
+        predict_autoregressive batches the windows (a layer too large for the cache)
+        """
     @property
     def weight_bytes(self) -> int:
         """
@@ -387,19 +435,19 @@ class MpcSettings:
     @polish.setter
     def polish(self, arg1: bool) -> None: ...
     @property
-    def rho(self) -> float:
-        """
-        OSQP initial ADMM step, > 0
-        """
-    @rho.setter
-    def rho(self, arg1: float) -> None: ...
-    @property
     def prefetch_working_set(self) -> bool:
         """
         after a residual model with the paper features ran, prefetch the controller's data into L2
         """
     @prefetch_working_set.setter
     def prefetch_working_set(self, arg0: bool) -> None: ...
+    @property
+    def rho(self) -> float:
+        """
+        OSQP initial ADMM step, > 0
+        """
+    @rho.setter
+    def rho(self, arg1: float) -> None: ...
     @property
     def sqp_iterations(self) -> int:
         """
@@ -452,9 +500,12 @@ class MpcSettings:
 
 class Controller:
     """
-    Learning-based MPC of the flexible arm (nominal MPC when lstm is None): condensed du-QP, real-time iteration, one persistent OSQP workspace.
+    Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, real-time iteration, one persistent OSQP workspace.
     """
-    def __init__(self, *, nominal: FlexibleArm, settings: MpcSettings = ..., lstm: ArrayLike = None) -> None: ...
+    def __init__(self, *, nominal: FlexibleArm, settings: MpcSettings = ..., residual: ArrayLike = None) -> None:
+        """
+        residual: None (nominal MPC), an lbmpc.Lstm, or a Python object with feature_set, window, nx, dt, nominal_fingerprint and predict(window (p, n_in)) -> (nx,) (and optionally row_jacobian(window) -> (d_x, d_u)); a Python model takes the GIL at every prediction (experiments and tests, not real time).
+        """
     def last_qp(
         self,
     ) -> tuple[
@@ -493,3 +544,6 @@ class Controller:
         """
         a copy of the settings
         """
+
+FEATURE_SETS: tuple = ("paper", "state")
+LSTM_LIMITS: dict = {"hidden": (8, 1024), "layers": (1, 3), "window": (1, 64), "nx": (1, 64)}

@@ -194,7 +194,9 @@ def run_level_seed(config: ReproduceConfig, level: float, seed: int, out_dir: Pa
                 du_max=mpc_settings.du_max,
             )  # fmt: skip
         policies = {
-            "lbmpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings, lstm=lstm), used_reference, feasible),
+            "lbmpc": MpcPolicy(
+                Controller(nominal=nominal, settings=mpc_settings, residual=lstm), used_reference, feasible
+            ),
             "mpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings), used_reference, feasible),
             "feedback": FeedbackPolicy(FeedbackController(nominal, used_reference, feedback_settings, feasible)),
         }

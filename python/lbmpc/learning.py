@@ -24,9 +24,10 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
+from lbmpc._core import FEATURE_SETS, LSTM_LIMITS
+
 FORMAT_NAME = "lbmpc.residual_lstm"
 FORMAT_VERSION = "1"
-FEATURE_SETS = ("paper", "state")
 
 
 def _finite_array(value: Any, name: str, ndim: int) -> np.ndarray:
@@ -91,8 +92,10 @@ class ResidualLSTM(torch.nn.Module):
 
     def __init__(self, n_in: int, n_out: int, hidden: int = 512, layers: int = 2, dropout: float = 0.3):
         super().__init__()
-        for name, value, lo, hi in (("n_in", n_in, 1, 1000), ("n_out", n_out, 1, 1000),
-                                    ("hidden", hidden, 8, 1024), ("layers", layers, 1, 3)):  # fmt: skip
+        limits = {"n_in": (1, 1000), "n_out": LSTM_LIMITS["nx"], "hidden": LSTM_LIMITS["hidden"],
+                  "layers": LSTM_LIMITS["layers"]}  # fmt: skip
+        for name, value in (("n_in", n_in), ("n_out", n_out), ("hidden", hidden), ("layers", layers)):
+            lo, hi = limits[name]
             if not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"ResidualLSTM.{name}: expected an integer in {lo}..{hi}, got {value!r}")
         if not 0.0 <= dropout < 1.0:
@@ -178,7 +181,8 @@ def residuals(nominal_arm: Any, x: np.ndarray, u: np.ndarray, dt: float, substep
 
 
 def feature_rows(feature_set: str, x: np.ndarray, u: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Feature rows and their one-step-ahead targets for k = 1 .. n-1.
+    """Feature rows and their one-step-ahead targets for k = 1 .. n-1, in the column layout of
+    ``lbmpc.FeatureLayout.of(feature_set, nx)`` (the controller's own definition).
 
     Args:
         feature_set: "paper" (row ``[dx_k, u_k]``) or "state" (row ``[x_k, dx_k, u_k]``).
@@ -186,16 +190,22 @@ def feature_rows(feature_set: str, x: np.ndarray, u: np.ndarray, dx: np.ndarray)
     Returns:
         features (n-1, n_in) for k = 1 .. n-1 and targets (n-1, nx) = dx_{k+1}.
     """
+    from lbmpc._core import FeatureLayout
+
     if feature_set not in FEATURE_SETS:
         raise ValueError(f"feature_set: expected one of {FEATURE_SETS}, got {feature_set!r}")
     n = u.shape[0]
     if x.shape[0] != n + 1 or dx.shape != (n, x.shape[1]) or n < 2:
         raise ValueError(f"x, u, dx: expected (n+1, nx), (n, 2), (n, nx), n >= 2; got {x.shape}, {u.shape}, {dx.shape}")
+    nx, nu = x.shape[1], u.shape[1]
+    layout = FeatureLayout.of(feature_set, nx, nu)
     k = np.arange(1, n)  # feature time indices
-    blocks = [dx[k - 1], u[k]]
-    if feature_set == "state":
-        blocks.insert(0, x[k])
-    return np.hstack(blocks), dx[k]
+    rows = np.empty((n - 1, layout.width))
+    if layout.has_state:
+        rows[:, layout.x_column : layout.x_column + nx] = x[k]
+    rows[:, layout.dx_column : layout.dx_column + nx] = dx[k - 1]
+    rows[:, layout.u_column : layout.u_column + nu] = u[k]
+    return rows, dx[k]
 
 
 def make_windows(features: np.ndarray, targets: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +337,11 @@ def train(
 OTHER_COMMAND_TABLES = ("mpc", "feedback", "experiment")
 
 
+def _within(value: int, limit: str) -> bool:
+    lo, hi = LSTM_LIMITS[limit]
+    return lo <= value <= hi
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """Every setting of `fit`; the defaults are the paper's values (configs/paper.toml holds the same)."""
@@ -374,10 +389,10 @@ class FitConfig:
             ("amplitude", math.isfinite(self.amplitude), "finite"),
             ("omega", math.isfinite(self.omega), "finite"),
             ("feature_set", self.feature_set in FEATURE_SETS, " or ".join(FEATURE_SETS)),
-            ("window", 1 <= self.window <= 64, "1..64"),
+            ("window", _within(self.window, "window"), "{}..{}".format(*LSTM_LIMITS["window"])),
             ("train_fraction", 0.0 < self.train_fraction < 1.0, "(0, 1)"),
-            ("hidden", 8 <= self.hidden <= 1024, "8..1024"),
-            ("layers", 1 <= self.layers <= 3, "1..3"),
+            ("hidden", _within(self.hidden, "hidden"), "{}..{}".format(*LSTM_LIMITS["hidden"])),
+            ("layers", _within(self.layers, "layers"), "{}..{}".format(*LSTM_LIMITS["layers"])),
             ("dropout", 0.0 <= self.dropout < 1.0, "[0, 1)"),
             ("lr", 0.0 < self.lr < math.inf, "> 0"),
             ("epochs", 1 <= self.epochs <= 10000, "1..10000"),

@@ -10,6 +10,7 @@ add_executable(lbmpc_cpp_tests
   test_osqp_qp.cpp
   test_riccati.cpp
   test_inverse_kinematics.cpp
+  test_residual_model.cpp
   test_residual_predictor.cpp
   test_controller.cpp
   test_cache_warmer.cpp
@@ -23,6 +24,7 @@ gtest_discover_tests(lbmpc_cpp_tests DISCOVERY_MODE PRE_TEST)
 add_executable(lbmpc_lstm_no_alloc_tests
   test_lstm_no_alloc.cpp
   ${PROJECT_SOURCE_DIR}/cpp/src/lstm.cpp
+  ${PROJECT_SOURCE_DIR}/cpp/src/residual_model.cpp
   ${PROJECT_SOURCE_DIR}/cpp/src/safetensors.cpp
 )
 target_include_directories(lbmpc_lstm_no_alloc_tests PRIVATE "${PROJECT_SOURCE_DIR}/cpp/include")

@@ -357,7 +357,7 @@ INSTANTIATE_TEST_SUITE_P(
                      [](ModelFile& m) {
                        m.metadata["feature_set"] = "everything";
                      },
-                     "expected 'paper' or 'state', got 'everything'"},
+                     "expected \"paper\" or \"state\", got \"everything\""},
         BadModelFile{"OutputWidthDifferentFromNx",
                      [](ModelFile& m) {
                        m.metadata["n_out"] = "7";

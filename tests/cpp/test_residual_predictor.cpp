@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "lbmpc/lstm.hpp"
+#include "lbmpc/lstm_residual_model.hpp"
 #include "lbmpc/residual_predictor.hpp"
 
 namespace {

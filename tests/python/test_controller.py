@@ -274,7 +274,7 @@ def test_lbmpc_runs_with_an_lstm_and_reports_its_time(arm):
     for features in ("paper", "state"):
         lstm = random_lstm(arm, feature_set=features, nominal_fingerprint=fingerprint)
         assert lstm.n_in == (2 * arm.nx + 2 if features == "state" else arm.nx + 2)
-        controller = lbmpc.Controller(nominal=arm, settings=lbmpc.MpcSettings(horizon=10), lstm=lstm)
+        controller = lbmpc.Controller(nominal=arm, settings=lbmpc.MpcSettings(horizon=10), residual=lstm)
         _, inputs = run_steps(controller, arm, 5, swing_reference)
         assert np.all(np.isfinite(inputs)) and controller.info["time_lstm_us"] > 0.0
         # The residual enters the prediction: the same first step without the LSTM predicts another tip path.
@@ -288,24 +288,26 @@ def test_controller_rejects_an_lstm_that_does_not_fit(arm):
     fingerprint = lbmpc.ArmParams().fingerprint()
     settings = lbmpc.MpcSettings(horizon=5)
     with pytest.raises(ValueError, match="n_out"):
-        lbmpc.Controller(nominal=arm, settings=settings, lstm=random_lstm(arm, nx=6, nominal_fingerprint=fingerprint))
+        lbmpc.Controller(
+            nominal=arm, settings=settings, residual=random_lstm(arm, nx=6, nominal_fingerprint=fingerprint)
+        )
     with pytest.raises(ValueError, match="dt"):
         lbmpc.Controller(
-            nominal=arm, settings=settings, lstm=random_lstm(arm, dt=0.02, nominal_fingerprint=fingerprint)
+            nominal=arm, settings=settings, residual=random_lstm(arm, dt=0.02, nominal_fingerprint=fingerprint)
         )
     other = lbmpc.ArmParams(m_L2=30.0).fingerprint()
     with pytest.raises(ValueError, match="fingerprint"):
-        lbmpc.Controller(nominal=arm, settings=settings, lstm=random_lstm(arm, nominal_fingerprint=other))
+        lbmpc.Controller(nominal=arm, settings=settings, residual=random_lstm(arm, nominal_fingerprint=other))
     lbmpc.Controller(
         nominal=arm,
         settings=lbmpc.MpcSettings(horizon=5, allow_fingerprint_mismatch=True),
-        lstm=random_lstm(arm, nominal_fingerprint=other),
+        residual=random_lstm(arm, nominal_fingerprint=other),
     )
     with pytest.raises(ValueError, match="n_out"):  # the override never admits a size mismatch
         lbmpc.Controller(
             nominal=arm,
             settings=lbmpc.MpcSettings(horizon=5, allow_fingerprint_mismatch=True),
-            lstm=random_lstm(arm, nx=6, nominal_fingerprint=other),
+            residual=random_lstm(arm, nx=6, nominal_fingerprint=other),
         )
     with pytest.raises(TypeError, match="Lstm"):
-        lbmpc.Controller(nominal=arm, settings=settings, lstm="model.safetensors")
+        lbmpc.Controller(nominal=arm, settings=settings, residual="model.safetensors")

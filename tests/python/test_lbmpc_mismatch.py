@@ -59,7 +59,7 @@ def test_lbmpc_tracks_a_plant_with_three_times_the_joint_inertia_clearly_better(
     feasible = feasible_reference(nominal, reference)
     rmse = {}
     for name, model in (("mpc", None), ("lbmpc", lstm)):
-        controller = lbmpc.Controller(nominal=nominal, settings=lbmpc.MpcSettings(), lstm=model)
+        controller = lbmpc.Controller(nominal=nominal, settings=lbmpc.MpcSettings(), residual=model)
         plant = ActualPlant(heavy_joints, dt=0.01, noise_variance=0.0, seed=0)
         result = run_closed_loop(MpcPolicy(controller, reference, feasible), plant, reference)
         assert not result.diverged and result.failures == 0

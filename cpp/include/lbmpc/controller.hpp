@@ -7,6 +7,7 @@
 #include "lbmpc/cache_warmer.hpp"
 #include "lbmpc/condenser.hpp"
 #include "lbmpc/osqp_qp.hpp"
+#include "lbmpc/lstm_residual_model.hpp"
 #include "lbmpc/residual_predictor.hpp"
 #include "lbmpc/riccati.hpp"
 

@@ -7,17 +7,23 @@
 
 namespace lbmpc {
 
+/// The sizes a residual LSTM may have (checked at load and by Python's ResidualLSTM, which reads them from here).
+struct LstmLimits {
+  static constexpr int min_hidden = 8, max_hidden = 1024;  ///< units per layer
+  static constexpr int min_layers = 1, max_layers = 3;     ///< stacked LSTM layers
+  static constexpr int min_window = 1, max_window = 64;    ///< p, rows per window
+  static constexpr int min_nx = 1, max_nx = 64;            ///< state dimension (n_out)
+};
+
 /// What a weight file says about the model (all checked at load).
 struct LstmMetadata {
-  std::string feature_set;          ///< "paper": row = [dx (nx), u (2)]; "state": row = [x (nx), dx (nx), u (2)]
-  int window = 5;                   ///< p, rows per window (oldest first), 1..64
-  int n_in = 0, n_out = 0, hidden = 0, layers = 0;  ///< n_in from feature_set and nx; hidden 8..1024; layers 1..3
+  std::string feature_set;          ///< row layout: FeatureLayout::of(feature_set, nx) (residual_model.hpp)
+  int window = 5;                   ///< p, rows per window (oldest first), LstmLimits
+  int n_in = 0, n_out = 0, hidden = 0, layers = 0;  ///< n_in: the layout's width; n_out = nx; hidden, layers: LstmLimits
   int nx = 0;                       ///< state dimension of the arm the residual belongs to (n_out == nx)
   double dt = 0.01;                 ///< sampling time the model was trained at [s]
   std::string nominal_fingerprint;  ///< ArmParams::fingerprint() of the nominal model
 
-  /// Feature width of a feature set for state dimension nx: paper nx + 2, state 2 nx + 2; 0 if unknown.
-  static int feature_width(const std::string& feature_set, int nx);
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
   void validate() const;
 };

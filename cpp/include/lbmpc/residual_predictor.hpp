@@ -3,53 +3,9 @@
 #include <memory>
 #include <string>
 
-#include "lbmpc/lstm.hpp"
+#include "lbmpc/residual_model.hpp"
 
 namespace lbmpc {
-
-/// Description of a learned one-step residual model (the fields of the exported LSTM metadata it needs).
-struct ResidualModelInfo {
-  std::string feature_set;          ///< "paper": rows [dx, u]; "state": rows [x, dx, u]
-  int window = 0;                   ///< p, rows per prediction
-  int n_in = 0;                     ///< feature columns
-  int n_out = 0;                    ///< outputs (= nx: the residual dx)
-  double dt = 0.0;                  ///< sampling time it was trained at [s]
-  std::string nominal_fingerprint;  ///< ArmParams::fingerprint() of the nominal model it corrects
-};
-
-/// A learned residual model: a window of raw feature rows (p x n_in, oldest first) -> the raw residual dx
-/// of the next sample (n_out). predict_into must not allocate.
-class ResidualModel {
- public:
-  virtual ~ResidualModel() = default;
-  virtual const ResidualModelInfo& info() const = 0;
-  virtual void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) = 0;
-  /// Stage `stage` (0 .. count+p-2, called in order) of `count` autoregressive windows over `rows` (window l =
-  /// rows l .. l+p-1; rows 0 .. stage are final): returns the window that finished, stage - p + 1, with its output
-  /// in outputs.col of it (n_out x count), or -1. The default predicts that window with predict_into; a model may
-  /// instead advance every window that reads row `stage` at once (the LSTM's wavefront). Must not allocate.
-  virtual int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                    Eigen::Ref<Eigen::MatrixXd> outputs);
-};
-
-/// The residual LSTM (lbmpc::Lstm, its own copy of the weights and buffers) as a ResidualModel.
-class LstmResidualModel : public ResidualModel {
- public:
-  explicit LstmResidualModel(const Lstm& lstm);
-  const ResidualModelInfo& info() const override { return info_; }
-  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
-    lstm_.predict_into(window, out);
-  }
-  /// The Lstm's own stages (a wavefront over the windows for a model too large for the cache).
-  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                            Eigen::Ref<Eigen::MatrixXd> outputs) override {
-    return lstm_.predict_horizon_stage(stage, count, rows, outputs);
-  }
-
- private:
-  Lstm lstm_;
-  ResidualModelInfo info_;
-};
 
 /// Autoregressive residual prediction over the horizon (paper eq. 17-18, Remark 1). Keeps one feature matrix
 /// of p - 1 + H rows: rows 0..p-2 hold the measured history (samples k-p+1 .. k-1), row p-1+l the sample k+l
@@ -106,7 +62,7 @@ class ResidualPredictor {
   std::unique_ptr<ResidualModel> model_;
   int nx_, nu_, horizon_, window_;
   bool uses_state_;
-  int dx_column_, u_column_;
+  FeatureLayout layout_;
   Eigen::MatrixXd features_;
   Eigen::MatrixXd horizon_residuals_;
 };

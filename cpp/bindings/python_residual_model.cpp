@@ -1,0 +1,75 @@
+#include "python_residual_model.hpp"
+
+#include <pybind11/eigen.h>
+
+#include <string>
+#include <utility>
+
+#include "numpy_arrays.hpp"
+
+namespace lbmpc::bindings {
+
+namespace {
+
+template <class T>
+T required_attribute(const py::object& model, const char* name, const char* expected) {
+  if (!py::hasattr(model, name)) {
+    throw py::value_error(std::string("residual model: attribute '") + name + "' (" + expected + ") is missing");
+  }
+  try {
+    return model.attr(name).cast<T>();
+  } catch (const py::cast_error&) {
+    throw py::value_error(std::string("residual model: attribute '") + name + "': expected " + expected + ", got " +
+                          std::string(py::str(py::type::of(model.attr(name)).attr("__name__"))));
+  }
+}
+
+/// The window as a fresh (p, n_in) numpy array (a copy: Python may keep it).
+py::array_t<double> window_array(const Eigen::Ref<const Eigen::MatrixXd>& window) {
+  py::array_t<double> a({window.rows(), window.cols()});
+  auto view = a.mutable_unchecked<2>();
+  for (Eigen::Index r = 0; r < window.rows(); ++r) {
+    for (Eigen::Index c = 0; c < window.cols(); ++c) view(r, c) = window(r, c);
+  }
+  return a;
+}
+
+}  // namespace
+
+bool is_python_residual_model(const py::handle& object) {
+  return py::hasattr(object, "predict") && PyCallable_Check(object.attr("predict").ptr());
+}
+
+PythonResidualModel::PythonResidualModel(py::object model, int nu) : model_(std::move(model)), nu_(nu) {
+  info_.feature_set = required_attribute<std::string>(model_, "feature_set", "\"paper\" or \"state\"");
+  info_.window = required_attribute<int>(model_, "window", "an int >= 1");
+  const int nx = required_attribute<int>(model_, "nx", "an int >= 1");
+  info_.dt = required_attribute<double>(model_, "dt", "a sampling time [s]");
+  info_.nominal_fingerprint = required_attribute<std::string>(model_, "nominal_fingerprint", "a str");
+  info_.n_out = nx;
+  info_.n_in = FeatureLayout::of(info_.feature_set, nx, nu).width;
+  has_row_jacobian_ = py::hasattr(model_, "row_jacobian") && PyCallable_Check(model_.attr("row_jacobian").ptr());
+}
+
+PythonResidualModel::~PythonResidualModel() {
+  py::gil_scoped_acquire gil;
+  model_ = py::object();
+}
+
+void PythonResidualModel::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window,
+                                       Eigen::Ref<Eigen::VectorXd> out) {
+  py::gil_scoped_acquire gil;
+  out = to_vector(model_.attr("predict")(window_array(window)), "residual model: predict(window)", info_.n_out);
+}
+
+void PythonResidualModel::row_jacobian_into(const Eigen::Ref<const Eigen::MatrixXd>& window,
+                                            Eigen::Ref<Eigen::MatrixXd> d_x, Eigen::Ref<Eigen::MatrixXd> d_u) {
+  py::gil_scoped_acquire gil;
+  const py::object result = model_.attr("row_jacobian")(window_array(window));
+  const auto pair = result.cast<py::tuple>();
+  if (pair.size() != 2) throw py::value_error("residual model: row_jacobian(window) must return (d_x, d_u)");
+  d_x = to_matrix(pair[0], "residual model: row_jacobian d_x", info_.n_out, info_.n_out);
+  d_u = to_matrix(pair[1], "residual model: row_jacobian d_u", info_.n_out, nu_);
+}
+
+}  // namespace lbmpc::bindings
