@@ -123,16 +123,8 @@ void bind_controller(py::module_& m) {
                          "real-time iteration, one persistent OSQP workspace.")
       .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& residual) {
              if (residual.is_none()) return std::make_unique<Controller>(nominal, settings);
-             if (py::isinstance<Lstm>(residual)) {
-               return std::make_unique<Controller>(nominal, settings, residual.cast<const Lstm&>());
-             }
-             if (is_python_residual_model(residual)) {
-               return std::make_unique<Controller>(nominal, settings,
-                                                   std::make_unique<PythonResidualModel>(residual, nominal.nu()));
-             }
-             throw py::type_error(
-                 "Controller: residual must be None, an lbmpc.Lstm or a residual model with a predict(window) method, "
-                 "got " + std::string(py::str(py::type::of(residual).attr("__name__"))));
+             return std::make_unique<Controller>(nominal, settings,
+                                                 residual_model_from_python(residual, nominal.nu(), "Controller: residual"));
            }),
            py::kw_only(), py::arg("nominal"), py::arg("settings") = MpcSettings{}, py::arg("residual") = py::none(),
            "residual: None (nominal MPC), an lbmpc.Lstm, or a Python object with feature_set, window, nx, dt, "

@@ -5,6 +5,7 @@
 #include <string>
 #include <utility>
 
+#include "lbmpc/lstm_residual_model.hpp"
 #include "numpy_arrays.hpp"
 
 namespace lbmpc::bindings {
@@ -36,8 +37,14 @@ py::array_t<double> window_array(const Eigen::Ref<const Eigen::MatrixXd>& window
 
 }  // namespace
 
-bool is_python_residual_model(const py::handle& object) {
-  return py::hasattr(object, "predict") && PyCallable_Check(object.attr("predict").ptr());
+std::unique_ptr<ResidualModel> residual_model_from_python(const py::handle& object, int nu, const char* name) {
+  if (py::isinstance<Lstm>(object)) return std::make_unique<LstmResidualModel>(object.cast<const Lstm&>());
+  if (py::hasattr(object, "predict") && PyCallable_Check(object.attr("predict").ptr())) {
+    return std::make_unique<PythonResidualModel>(py::reinterpret_borrow<py::object>(object), nu);
+  }
+  throw py::type_error(std::string(name) +
+                       ": expected an lbmpc.Lstm or a residual model with a predict(window) method, got " +
+                       std::string(py::str(py::type::of(object).attr("__name__"))));
 }
 
 PythonResidualModel::PythonResidualModel(py::object model, int nu) : model_(std::move(model)), nu_(nu) {

@@ -4,6 +4,8 @@
 // neither allocation-free nor real-time. Binding glue only: the contract is lbmpc/residual_model.hpp.
 #include <pybind11/pybind11.h>
 
+#include <memory>
+
 #include "lbmpc/residual_model.hpp"
 
 namespace lbmpc::bindings {
@@ -29,7 +31,8 @@ class PythonResidualModel : public ResidualModel {
   bool has_row_jacobian_ = false;
 };
 
-/// Whether `object` is an lbmpc residual model written in Python (has a callable `predict`).
-bool is_python_residual_model(const pybind11::handle& object);
+/// The C++ residual model for a Python argument `name`: an lbmpc.Lstm (copied) or a Python object with the
+/// attributes above (wrapped); TypeError naming `name` for anything else (None included).
+std::unique_ptr<ResidualModel> residual_model_from_python(const pybind11::handle& object, int nu, const char* name);
 
 }  // namespace lbmpc::bindings

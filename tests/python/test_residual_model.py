@@ -76,5 +76,5 @@ def test_python_model_errors_name_the_problem():
     controller.reset(np.zeros(8), np.zeros(2))
     with pytest.raises(RuntimeError, match="model broke"):
         controller.step(np.zeros(8), horizon_window(circle_reference(), 0, 3))
-    with pytest.raises(TypeError, match=r"residual must be None, an lbmpc\.Lstm or a residual model"):
+    with pytest.raises(TypeError, match=r"residual: expected an lbmpc\.Lstm or a residual model"):
         lbmpc.Controller(nominal=arm, residual=42)
