@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "lbmpc/arm.hpp"
+#include "lbmpc/inverse_kinematics.hpp"
 #include "module.hpp"
 #include "numpy_arrays.hpp"
 
@@ -143,6 +144,23 @@ void bind_arm(py::module_& m) {
           "energy", [](const FlexibleArm& a, const py::object& x) { return a.energy(to_vector(x, "x", a.nx())); },
           py::arg("x"), "T + V [J]")
       .def("__repr__", [](const FlexibleArm& a) { return "FlexibleArm(" + params_repr(a.params()) + ")"; });
+
+  m.def(
+      "rigid_inverse_kinematics",
+      [](double L1, double L2, const py::object& tip, const py::object& near) {
+        if (!(std::isfinite(L1) && L1 > 0.0 && std::isfinite(L2) && L2 > 0.0)) {
+          std::ostringstream s;
+          s << "L1, L2: expected finite lengths > 0 [m], got " << L1 << ", " << L2;
+          throw py::value_error(s.str());
+        }
+        const Eigen::Vector2d angles =
+            rigid_inverse_kinematics(L1, L2, to_vector(tip, "tip", 2), to_vector(near, "near", 2));
+        return angles;
+      },
+      py::arg("L1"), py::arg("L2"), py::arg("tip"), py::arg("near"),
+      "Joint angles (theta1, theta2) [rad] of the rigid arm whose tip is at `tip` [m]: the elbow branch nearest to "
+      "`near` [rad] (theta1 shifted by the multiple of 2 pi nearest to near[0]); a tip outside the annulus "
+      "|L1 - L2| <= |p| <= L1 + L2 is mapped to the nearest reachable radius in the same direction.");
 }
 
 }  // namespace lbmpc::bindings

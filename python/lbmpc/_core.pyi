@@ -17,6 +17,7 @@ __all__: list[str] = [
     "FlexibleArm",
     "Lstm",
     "MpcSettings",
+    "rigid_inverse_kinematics",
 ]
 
 class ArmParams:
@@ -544,6 +545,11 @@ class Controller:
         """
         a copy of the settings
         """
+
+def rigid_inverse_kinematics(L1: float, L2: float, tip: ArrayLike, near: ArrayLike) -> NDArray[np.float64]:
+    """
+    Joint angles (theta1, theta2) [rad] of the rigid arm whose tip is at `tip` [m]: the elbow branch nearest to `near` [rad] (theta1 shifted by the multiple of 2 pi nearest to near[0]); a tip outside the annulus |L1 - L2| <= |p| <= L1 + L2 is mapped to the nearest reachable radius in the same direction.
+    """
 
 FEATURE_SETS: tuple = ("paper", "state")
 LSTM_LIMITS: dict = {"hidden": (8, 1024), "layers": (1, 3), "window": (1, 64), "nx": (1, 64)}

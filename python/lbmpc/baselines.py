@@ -1,7 +1,8 @@
 """The paper's baseline "decoupled feedback control": nominal feedforward along the reference plus an LQR.
 
-Feedforward: the rigid inverse kinematics of the tip reference gives joint angles, rates and accelerations; the
-nominal model's joint rows with the modes at rest give the torque tau_ff = M_jj(q_ref) qdd_ref + h_j(q_ref, qd_ref).
+Feedforward: the rigid inverse kinematics of the tip reference (``lbmpc.kinematics``, the controller's, chained
+along the path from the zero state) gives joint angles, rates and accelerations; the nominal model's joint rows with
+the modes at rest give the torque tau_ff = M_jj(q_ref) qdd_ref + h_j(q_ref, qd_ref).
 Feedback: an LQR on the nominal discrete model linearized about (x_ref_k, tau_ff_k), recomputed every
 ``schedule_every`` samples (gain scheduling along the path). It is posed in increments, like the MPC: state
 z = [x - x_ref; u_prev - tau_ff], input du, so its weights see the slew of the torque; the state weight penalizes
@@ -37,7 +38,6 @@ class FeedbackSettings:
     r_torque: float = 1e-2
     r_increment: float = 1e-2
     schedule_every: int = 20
-    elbow_sign: float = 1.0
 
     def validate(self) -> None:
         for name in ("dt", "u_max", "du_max", "r_increment"):
@@ -59,11 +59,12 @@ def saturate(u_desired: np.ndarray, u_prev: np.ndarray, u_max: float, du_max: fl
 
 
 def rigid_feedforward(
-    arm: FlexibleArm, tip_reference: np.ndarray, dt: float, elbow_sign: float = 1.0
+    arm: FlexibleArm, tip_reference: np.ndarray, dt: float, start: np.ndarray = (0.0, 0.0)
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Reference states (n, nx) (modes at rest) and feedforward torques (n, 2) along a sampled tip path."""
+    """Reference states (n, nx) (modes at rest) and feedforward torques (n, 2) along a sampled tip path; the
+    joint angles are ``lbmpc.kinematics.joint_angles`` from the joint angles ``start`` [rad]."""
     p = arm.params
-    theta, theta_dot, theta_ddot = joint_trajectory(tip_reference, dt, p.L1, p.L2, elbow_sign)
+    theta, theta_dot, theta_ddot = joint_trajectory(tip_reference, dt, p.L1, p.L2, start)
     n, nq = theta.shape[0], arm.nq
     states = np.zeros((n, arm.nx))
     states[:, :2] = theta
@@ -96,7 +97,7 @@ class FeedbackController:
         self.settings.validate()
         s = self.settings
         if feasible is None:
-            self.reference_states, self.feedforward = rigid_feedforward(nominal, tip_reference, s.dt, s.elbow_sign)
+            self.reference_states, self.feedforward = rigid_feedforward(nominal, tip_reference, s.dt)
         else:
             if len(feasible.states) != len(tip_reference):
                 raise ValueError(

@@ -1,4 +1,4 @@
-"""Rigid kinematics, the saturation, the feedforward and the decoupled feedback baseline."""
+"""The saturation, the rigid feedforward and the decoupled feedback baseline."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,6 @@ import pytest
 import lbmpc
 from lbmpc.baselines import FeedbackController, FeedbackSettings, rigid_feedforward, saturate
 from lbmpc.feasible_reference import feasible_reference
-from lbmpc.kinematics import joint_trajectory, rigid_forward_kinematics, rigid_inverse_kinematics
 
 L1, L2 = 0.3, 1.7
 
@@ -16,38 +15,6 @@ def circle(duration=20.0, dt=0.01, radius=0.2):
     tau = t / duration
     s = 2 * np.pi * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
     return np.column_stack([L1 + L2 - radius + radius * np.cos(s), radius * np.sin(s)])
-
-
-@pytest.mark.parametrize("elbow_sign", [1.0, -1.0])
-def test_inverse_kinematics_inverts_forward_kinematics(elbow_sign):
-    rng = np.random.default_rng(0)
-    theta = np.column_stack([rng.uniform(-3, 3, 200), elbow_sign * rng.uniform(0.05, 3.0, 200)])
-    tip = rigid_forward_kinematics(theta, L1, L2)
-    back = rigid_inverse_kinematics(tip, L1, L2, elbow_sign)
-    np.testing.assert_allclose(rigid_forward_kinematics(back, L1, L2), tip, atol=1e-12)
-    np.testing.assert_allclose(back[:, 1], theta[:, 1], atol=1e-9)
-
-
-def test_inverse_kinematics_rejects_unreachable_points():
-    with pytest.raises(ValueError, match="annulus"):
-        rigid_inverse_kinematics(np.array([[2.1, 0.0]]), L1, L2)
-    with pytest.raises(ValueError, match="annulus"):
-        rigid_inverse_kinematics(np.array([[1.0, 0.0]]), L1, L2)
-    with pytest.raises(ValueError, match="elbow_sign"):
-        rigid_inverse_kinematics(np.array([[1.8, 0.0]]), L1, L2, elbow_sign=0.5)
-
-
-def test_joint_trajectory_derivatives_match_the_analytic_ones():
-    dt = 0.01
-    t = np.arange(0, 5, dt)
-    theta = np.column_stack([0.3 * np.sin(0.7 * t), 0.5 + 0.2 * np.cos(1.3 * t)])
-    tip = rigid_forward_kinematics(theta, L1, L2)
-    angles, rates, accelerations = joint_trajectory(tip, dt, L1, L2)
-    np.testing.assert_allclose(angles, theta, atol=1e-12)
-    exact_rates = np.column_stack([0.21 * np.cos(0.7 * t), -0.26 * np.sin(1.3 * t)])
-    exact_acc = np.column_stack([-0.147 * np.sin(0.7 * t), -0.338 * np.cos(1.3 * t)])
-    np.testing.assert_allclose(rates, exact_rates, atol=1e-4)
-    np.testing.assert_allclose(accelerations[2:-2], exact_acc[2:-2], atol=1e-4)
 
 
 def test_saturate_returns_the_closest_input_within_both_bounds():
