@@ -59,7 +59,8 @@ def main() -> int:
         for hidden in (64, 512):
             torch.manual_seed(hidden)
             model = ResidualLSTM(n_in, nx, hidden=hidden, layers=2).eval()
-            paths.append(export(model, Path(tmp) / f"h{hidden}.safetensors", norm, {"nx": nx, "window": window}))
+            meta = {"feature_set": "paper", "nx": nx, "window": window, "dt": 0.01, "nominal_fingerprint": "bench"}
+            paths.append(export(model, Path(tmp) / f"h{hidden}.safetensors", norm, meta))
             models.append(model)
         z = torch.from_numpy(rng.normal(size=(1, window, n_in)).astype(np.float32))
         with torch.inference_mode():

@@ -54,40 +54,43 @@ def _run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_fit(sub: argparse._SubParsersAction) -> None:
+def _fit_options() -> list[tuple[str, str, object]]:
+    """(table, key, dataclass field) of every key of the fit's tables: one `lbmpc fit` option each."""
     from dataclasses import fields
 
-    from lbmpc.learning import FitConfig
+    from lbmpc.config import FIT_TABLES, TABLE_CLASSES
 
+    return [(table, f.name, f) for table in FIT_TABLES for f in fields(TABLE_CLASSES[table])]
+
+
+def _add_fit(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fit",
         help="train the residual LSTM on the actual plant (the paper's Fig. 5)",
         description="Build the residual data set from the actual plant, train the LSTM, export it, and write "
         "model.safetensors, fit_metrics.json and fig5_residuals.png to --out. Settings come from --config "
-        "(default: the paper's values, as in configs/paper.toml); every setting can be overridden below.",
+        "(default: the paper's values, as in configs/paper.toml); every key of its [plant], [data], [model] and "
+        "[training] tables can be overridden below.",
     )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--config", type=Path, default=None, help="TOML config file (default: the paper's settings)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    defaults = FitConfig()
-    for f in fields(FitConfig):
-        kind = {"float": float, "int": int, "str": str}[f.type]
-        p.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=kind, default=None,
-                       metavar=f.type.upper(), help=f"(paper: {getattr(defaults, f.name)!r})")  # fmt: skip
+    for table, name, f in _fit_options():
+        p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=f.type, default=None,
+                       metavar=f.type.__name__.upper(),
+                       help=f"[{table}] {f.metadata['help']} (default {f.default!r})")  # fmt: skip
     p.set_defaults(run=_run_fit)
 
 
 def _run_fit(args: argparse.Namespace) -> int:
-    from dataclasses import fields
+    from lbmpc.config import load
+    from lbmpc.learning import fit
 
-    from lbmpc.learning import FitConfig, fit
-
-    overrides = {f.name: getattr(args, f.name) for f in fields(FitConfig)}
-    if args.config is not None:
-        config = FitConfig.from_toml(args.config, **overrides)
-    else:
-        config = FitConfig(**{k: v for k, v in overrides.items() if v is not None})
-    result = fit(config, args.out, progress=not args.quiet)
+    overrides: dict[str, dict] = {}
+    for table, name, _ in _fit_options():
+        if getattr(args, name) is not None:
+            overrides.setdefault(table, {})[name] = getattr(args, name)
+    result = fit(load(args.config, overrides), args.out, progress=not args.quiet)
     test = result.metrics["test"]
     print(f"wrote {result.model_path}, {result.metrics_path} and {result.figure_path} in {result.wall_time_s:.1f} s")
     print("test R^2 per state component: " + ", ".join(f"{r:.3f}" for r in test["r2"]))
@@ -103,8 +106,8 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
         "and held-out lemniscate), and write results.json, the figures and report.md to --out.",
     )
     p.add_argument("--config", type=Path, default=None, help="TOML config (default: the paper's settings)")
-    p.add_argument("--levels", type=float, nargs="+", default=None, help="uncertainty levels in [0, 1) (0.2 0.4)")
-    p.add_argument("--seeds", type=int, default=None, help="number of seeds per level (default 1)")
+    p.add_argument("--levels", type=float, nargs="+", default=None, help="[experiment] levels: uncertainty levels")
+    p.add_argument("--seeds", type=int, default=None, help="[experiment] seeds: number of seeds per level")
     p.add_argument("--quick", action="store_true", help="small network, 3 s runs, one level: a smoke test")
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -114,12 +117,6 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
 def _run_reproduce(args: argparse.Namespace) -> int:
     from lbmpc.experiments import load_config, reproduce
 
-    if args.levels is not None:
-        for level in args.levels:
-            if not 0.0 <= level < 1.0:
-                raise ValueError(f"--levels: expected values in [0, 1), got {level}")
-    if args.seeds is not None and args.seeds < 1:
-        raise ValueError(f"--seeds: expected an integer >= 1, got {args.seeds}")
     config = load_config(args.config, quick=args.quick, levels=args.levels, seeds=args.seeds)
     results = reproduce(config, args.out, progress=not args.quiet)
     for level, entry in results["levels"].items():

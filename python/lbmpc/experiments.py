@@ -14,170 +14,72 @@ combined, and the input and timing statistics.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import subprocess
 import time
-import tomllib
-from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+
+from lbmpc.config import Config, load
 
 CONTROLLERS = ("lbmpc", "mpc", "feedback")
 TRAJECTORIES = ("default", "heldout")
 TIMING_FIELDS = ("step_us_mean", "step_us_p99")
-FIT_TABLES = ("plant", "data", "model", "training")
 
 
-@dataclass(frozen=True)
-class ExperimentConfig:
-    """[experiment] table: what is run."""
-
-    levels: tuple[float, ...] = (0.2, 0.4)
-    seeds: int = 1  # seeds 0 .. seeds-1: perturbation signs, data noise, weight init
-    duration: float = 20.0  # length of the reference trajectories [s]
-    run_time: float = 20.0  # closed-loop run [s]: the first run_time seconds of the references (<= duration)
-    noise_variance: float = 0.2  # joint-torque noise variance in the closed loop [(N m)^2]
-    noise_seed_offset: int = 1000  # closed-loop noise seed = seed + offset (independent of the data's noise)
-    circle_radius: float = 0.2  # default trajectory [m]
-    lemniscate_depth: float = 0.25  # held-out trajectory: inward extent [m]
-    lemniscate_width: float = 0.12  # held-out trajectory: lateral extent [m]
-    reference: str = "feasible"  # state/input reference of all three controllers: "feasible" or "rigid"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "levels", tuple(float(v) for v in self.levels))
-        if not self.levels:
-            raise ValueError("levels: expected at least one uncertainty level")
-        for level in self.levels:
-            if not 0.0 <= level < 1.0:
-                raise ValueError(f"levels: expected values in [0, 1), got {level}")
-        if isinstance(self.seeds, bool) or not isinstance(self.seeds, int) or self.seeds < 1:
-            raise ValueError(f"seeds: expected an integer >= 1, got {self.seeds!r}")
-        if not 0.0 < self.run_time <= self.duration:
-            raise ValueError(f"run_time: expected a value in (0, duration = {self.duration}], got {self.run_time!r}")
-        for name in ("duration", "circle_radius", "lemniscate_depth", "lemniscate_width"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
-        if self.reference not in ("feasible", "rigid"):
-            raise ValueError(f"reference: expected 'feasible' or 'rigid', got {self.reference!r}")
-        if not self.noise_variance >= 0.0:
-            raise ValueError(f"noise_variance: expected a value >= 0, got {self.noise_variance!r}")
-
-
-@dataclass(frozen=True)
-class ReproduceConfig:
-    """Everything `lbmpc reproduce` runs: the fit settings, the MPC and feedback settings, the experiment."""
-
-    fit: Any  # lbmpc.learning.FitConfig (uncertainty and seed are set per run)
-    mpc: dict
-    feedback: dict
-    experiment: ExperimentConfig
-
-    def as_dict(self) -> dict:
-        return {
-            "fit": asdict(self.fit),
-            "mpc": self.mpc,
-            "feedback": self.feedback,
-            "experiment": asdict(self.experiment),
-        }
-
-
+# `lbmpc reproduce --quick`: a small network and short runs, one level (the tests use it).
 QUICK = {
-    "fit": {"hidden": 16, "layers": 1, "epochs": 1, "duration": 30.0, "batch_size": 64, "threads": 1},
+    "model": {"hidden": 16, "layers": 1},
+    "training": {"epochs": 1, "batch_size": 64, "threads": 1},
+    "data": {"duration": 30.0},
     "experiment": {"levels": (0.2,), "run_time": 3.0},
 }
 
 
-def load_config(path: str | os.PathLike | None = None, *, quick: bool = False, levels=None, seeds=None):
-    """Read a reproduce config (TOML: [plant] [data] [model] [training] for the fit, [mpc], [feedback],
-    [experiment]); every table is optional and defaults to the paper's values. ``quick`` shrinks the network and
-    the runs (the tests use it); explicit ``levels`` / ``seeds`` override the file."""
-    from lbmpc import MpcSettings
-    from lbmpc.baselines import FeedbackSettings
-    from lbmpc.learning import FitConfig
-
-    document: dict = {}
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"--config: no such file: {path}")
-        try:
-            document = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as error:
-            raise ValueError(f"{path}: invalid TOML: {error}") from error
-    known = {*FIT_TABLES, "mpc", "feedback", "experiment"}
-    for table, entries in document.items():
-        if table not in known or not isinstance(entries, dict):
-            raise ValueError(f"{path}: unknown table [{table}] (expected one of {', '.join(sorted(known))})")
-    fit_values: dict = {}
-    fit_fields = {f.name for f in fields(FitConfig)}
-    for table in FIT_TABLES:
-        for key, value in document.get(table, {}).items():
-            if key not in fit_fields:
-                raise ValueError(f"{path}: unknown setting '{key}' in [{table}]")
-            fit_values[key] = value
-    experiment_values = dict(document.get("experiment", {}))
-    known_experiment = {f.name for f in fields(ExperimentConfig)}
-    for key in experiment_values:
-        if key not in known_experiment:
-            raise ValueError(f"{path}: unknown setting '{key}' in [experiment]")
-    if quick:
-        fit_values.update(QUICK["fit"])
-        experiment_values.update(QUICK["experiment"])
+def load_config(path: str | os.PathLike | None = None, *, quick: bool = False, levels=None, seeds=None) -> Config:
+    """The reproduce config of a TOML file (``lbmpc.config``; None: the paper's values). ``quick`` shrinks the
+    network and the runs; explicit ``levels`` / ``seeds`` override the file."""
+    overrides = {table: dict(values) for table, values in QUICK.items()} if quick else {}
+    experiment = overrides.setdefault("experiment", {})
     if levels is not None:
-        experiment_values["levels"] = tuple(levels)
+        experiment["levels"] = tuple(levels)
     if seeds is not None:
-        experiment_values["seeds"] = seeds
-    mpc = dict(document.get("mpc", {}))
-    feedback = dict(document.get("feedback", {}))
-    try:
-        MpcSettings(**mpc).validate()  # unknown keys and bad values fail here, before any work
-    except TypeError as error:
-        raise ValueError(f"{path}: [mpc]: {error}") from error
-    known_feedback = {f.name for f in fields(FeedbackSettings)}
-    for key in feedback:
-        if key not in known_feedback:
-            raise ValueError(f"{path}: unknown setting '{key}' in [feedback]")
-    FeedbackSettings(**feedback).validate()
-    return ReproduceConfig(
-        fit=FitConfig(**fit_values), mpc=mpc, feedback=feedback, experiment=ExperimentConfig(**experiment_values)
-    )
+        experiment["seeds"] = seeds
+    return load(path, overrides)
 
 
-def trajectories(config: ReproduceConfig, L1: float, L2: float) -> dict[str, np.ndarray]:
+def trajectories(config: Config, L1: float, L2: float) -> dict[str, np.ndarray]:
     from lbmpc.reference import circle_reference, lemniscate_reference
 
-    e, dt = config.experiment, config.fit.dt
+    e, dt = config.experiment, config.data.dt
     return {
         "default": circle_reference(e.duration, dt, e.circle_radius, L1, L2),
         "heldout": lemniscate_reference(e.duration, dt, e.lemniscate_depth, e.lemniscate_width, L1, L2),
     }
 
 
-def run_level_seed(config: ReproduceConfig, level: float, seed: int, out_dir: Path, progress: bool = True) -> dict:
+def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progress: bool = True) -> dict:
     """Fit the LSTM for one actual plant, then run the three controllers on both trajectories."""
-    from lbmpc import ArmParams, Controller, FlexibleArm, Lstm, MpcSettings
-    from lbmpc.baselines import FeedbackController, FeedbackSettings
+    from lbmpc import ArmParams, Controller, FlexibleArm, Lstm
+    from lbmpc.baselines import FeedbackController
     from lbmpc.closed_loop import FeedbackPolicy, MpcPolicy, run_closed_loop
     from lbmpc.feasible_reference import feasible_reference
     from lbmpc.learning import fit
     from lbmpc.plant import ActualPlant
 
-    fit_config = replace(config.fit, uncertainty=level, seed=seed)
+    run_config = config.with_values({"plant": {"uncertainty": level}, "training": {"seed": seed}})
     fit_dir = out_dir / "fits" / f"level_{level:g}_seed_{seed}"
-    fitted = fit(fit_config, fit_dir, progress=progress)
+    fitted = fit(run_config, fit_dir, progress=progress)
     lstm = Lstm.load(str(fitted.model_path))
 
-    nominal_params = ArmParams(n_modes=fit_config.n_modes)
+    nominal_params = ArmParams(n_modes=config.plant.n_modes)
     nominal = FlexibleArm(nominal_params)
     actual_params = nominal_params.perturbed(level, seed)
-    mpc_settings = MpcSettings(**{"dt": fit_config.dt, **config.mpc})
-    feedback_settings = FeedbackSettings(**{"dt": fit_config.dt, **config.feedback})
-    e = config.experiment
+    mpc_settings = config.mpc_settings()
+    feedback_settings = config.feedback_settings()
+    e, dt, substeps = config.experiment, config.data.dt, config.plant.substeps
     runs: dict = {}
     for name, reference in trajectories(config, nominal_params.L1, nominal_params.L2).items():
         used_reference, feasible = reference, None
@@ -186,11 +88,11 @@ def run_level_seed(config: ReproduceConfig, level: float, seed: int, out_dir: Pa
             # optimized motion (brought to rest) does not shape the part the controllers see.
             used = min(
                 len(reference),
-                round(e.run_time / fit_config.dt) + mpc_settings.horizon + round(2.0 / fit_config.dt) + 1,
+                round(e.run_time / dt) + mpc_settings.horizon + round(2.0 / dt) + 1,
             )
             used_reference = reference[:used]
             feasible = feasible_reference(
-                nominal, used_reference, fit_config.dt, substeps=mpc_settings.substeps, u_max=mpc_settings.u_max,
+                nominal, used_reference, dt, substeps=mpc_settings.substeps, u_max=mpc_settings.u_max,
                 du_max=mpc_settings.du_max,
             )  # fmt: skip
         policies = {
@@ -204,14 +106,14 @@ def run_level_seed(config: ReproduceConfig, level: float, seed: int, out_dir: Pa
         for controller, policy in policies.items():
             plant = ActualPlant(
                 actual_params,
-                dt=fit_config.dt,
+                dt=dt,
                 noise_variance=e.noise_variance,
                 seed=seed + e.noise_seed_offset,
-                substeps=fit_config.substeps,
+                substeps=substeps,
             )
             label = f"{controller:8s} level {level:g} seed {seed} {name}"
             runs[name][controller] = run_closed_loop(
-                policy, plant, reference, progress=progress, label=label, steps=round(e.run_time / fit_config.dt)
+                policy, plant, reference, progress=progress, label=label, steps=round(e.run_time / dt)
             )
     return {"fit": fitted, "runs": runs}
 
@@ -242,7 +144,7 @@ def git_revision() -> str:
         return "unknown"
 
 
-def reproduce(config: ReproduceConfig, out_dir: str | os.PathLike, progress: bool = True) -> dict:
+def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> dict:
     """Run everything, write results.json, the figures and report.md into out_dir; return the results."""
     from lbmpc import plots
 

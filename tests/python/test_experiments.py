@@ -1,8 +1,6 @@
 """lbmpc reproduce: the paper's Sec. IV pipeline, its outputs, its reproducibility and its CLI errors."""
 
 import json
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,17 +27,14 @@ FIGURES = ["fig5_residuals.png", "fig6_tracking_error.png", "fig7_torques.png", 
 def tiny_config(seeds=1):
     """Smaller than --quick: a 10 s data set and 0.5 s closed loops, so that the pipeline can run twice."""
     config = load_config(None, quick=True, seeds=seeds)
-    return replace(
-        config,
-        fit=replace(config.fit, duration=10.0, hidden=8),
-        experiment=replace(config.experiment, run_time=0.5),
-    )
+    return config.with_values({"data": {"duration": 10.0}, "model": {"hidden": 8}, "experiment": {"run_time": 0.5}})
 
 
 def test_reproduce_quick_writes_every_field_and_valid_figures(tmp_path, capsys):
     assert cli_main(["reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results["config"]) == {"fit", "mpc", "feedback", "experiment"}
+    assert set(results["config"]) == {"plant", "data", "model", "training", "mpc", "feedback", "experiment"}
+    assert results["config"]["model"]["hidden"] == 16  # --quick
     for key in ("levels", "heldout"):
         assert list(results[key]) == ["0.2"]
         for controller in CONTROLLERS:
@@ -66,18 +61,12 @@ def test_same_seed_gives_identical_results_and_other_seeds_differ(tmp_path):
     assert first["fit"]["0.2"][0]["test_loss"] != first["fit"]["0.2"][1]["test_loss"]
 
 
-def write(tmp_path, text):
-    path = tmp_path / "config.toml"
-    path.write_text(text)
-    return str(path)
-
-
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [
-        (["--levels", "-0.1"], "--levels"),
-        (["--levels", "1.0"], "--levels"),
-        (["--seeds", "0"], "--seeds"),
+        (["--levels", "-0.1"], "[experiment] levels: expected a non-empty list of values in [0, 1), got (-0.1,)"),
+        (["--levels", "1.0"], "[experiment] levels"),
+        (["--seeds", "0"], "[experiment] seeds: expected 1..10000, got 0"),
         (["--config", "/no/such/file.toml"], "no such file"),
     ],
 )
@@ -88,33 +77,7 @@ def test_bad_cli_input_exits_2_with_a_message_and_no_traceback(arguments, messag
     assert "Traceback" not in err
 
 
-@pytest.mark.parametrize(
-    ("text", "message"),
-    [
-        ("[mpc\nhorizon = 3", "invalid TOML"),
-        ("[nonsense]\nx = 1", "unknown table"),
-        ("[mpc]\nno_such_weight = 1.0", "no_such_weight"),
-        ("[mpc]\nhorizon = 0", "horizon"),
-        ("[experiment]\nlevels = [1.5]", "levels"),
-        ('[experiment]\nreference = "ideal"', "reference: expected"),
-        ("[feedback]\nq_tip = -1.0", "q_tip"),
-        ("[training]\nepochs = 0", "epochs"),
-    ],
-)
-def test_bad_config_files_exit_2_with_a_message(tmp_path, text, message, capsys):
-    assert cli_main(["reproduce", "--quiet", "--config", write(tmp_path, text)]) == 2
-    err = capsys.readouterr().err
-    assert message in err
-    assert "Traceback" not in err
-
-
 def test_unknown_option_exits_2():
     with pytest.raises(SystemExit) as exit_info:
         cli_main(["reproduce", "--no-such-option"])
     assert exit_info.value.code == 2
-
-
-def test_the_paper_config_file_is_valid_for_fit_and_reproduce():
-    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "paper.toml")
-    assert config.fit.hidden == 512 and config.fit.epochs == 6
-    assert config.experiment.levels == (0.2, 0.4)

@@ -1,6 +1,7 @@
-"""Residual data sets, training and the `lbmpc fit` job (lbmpc.learning, lbmpc.cli)."""
+"""Residual data sets, training, export and the `lbmpc fit` job (lbmpc.learning, lbmpc.cli)."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,19 +12,22 @@ import torch
 
 import lbmpc
 from lbmpc import cli
+from lbmpc.config import Config
 from lbmpc.learning import (
-    FitConfig,
+    REQUIRED_METADATA,
     Normalization,
     ResidualData,
     ResidualLSTM,
-    _mse,
+    export,
     feature_rows,
+    fit,
     make_windows,
     predict_raw,
     residuals,
     split_windows,
     train,
 )
+from lbmpc.learning.training import _mse
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -181,31 +185,6 @@ def test_normalization_from_data():
         Normalization([0.0], [0.0], [0.0], [1.0])
 
 
-def test_paper_config_file_holds_the_defaults():
-    assert FitConfig.from_toml(REPO / "configs" / "paper.toml") == FitConfig()
-    c = FitConfig()
-    assert (c.hidden, c.layers, c.dropout, c.lr, c.epochs, c.batch_size, c.window) == (
-        512,
-        2,
-        0.3,
-        5e-4,
-        6,
-        64,
-        5,
-    )
-    assert round(c.duration / c.dt) == 15000 and c.train_fraction == 0.8
-
-
-def test_config_rejects_bad_values(tmp_path):
-    with pytest.raises(ValueError, match=r"uncertainty: expected \[0, 1\), got 1.0"):
-        FitConfig(uncertainty=1.0)
-    with pytest.raises(ValueError, match="hidden: expected a int"):
-        FitConfig(hidden=2.5)
-    (tmp_path / "c.toml").write_text("[model]\nwidth = 3\n")
-    with pytest.raises(ValueError, match="unknown setting 'width'"):
-        FitConfig.from_toml(tmp_path / "c.toml")
-
-
 TINY = ["--hidden", "16", "--epochs", "2", "--duration", "8", "--batch-size", "128", "--quiet"]
 
 
@@ -215,7 +194,8 @@ def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
     assert str(tmp_path / "model.safetensors") in printed and " s" in printed
     assert (tmp_path / "fig5_residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     metrics = json.loads((tmp_path / "fit_metrics.json").read_text())
-    assert metrics["config"]["hidden"] == 16 and metrics["config"]["uncertainty"] == 0.2 and metrics["seed"] == 0
+    assert metrics["config"]["model"]["hidden"] == 16 and metrics["config"]["plant"]["uncertainty"] == 0.2
+    assert metrics["seed"] == 0 and set(metrics["config"]) == {"plant", "data", "model", "training"}
     assert len(metrics["train_loss"]) == len(metrics["test_loss"]) == 2
     nx = lbmpc.FlexibleArm(lbmpc.ArmParams()).nx
     for key in ("rmse", "r2", "rmse_zero_prediction"):
@@ -231,21 +211,26 @@ def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
     assert json.loads(stored["train_loss"]) == metrics["train_loss"]
 
 
-def test_fit_metrics_match_the_exported_model(tmp_path):
-    from lbmpc.learning import fit
+def tiny(**data):
+    """A tiny fit config: {"data": {...}} entries as keywords."""
+    values = {"model": {"hidden": 16}, "training": {"epochs": 1, "batch_size": 128}, "data": {"duration": 8.0}}
+    values["data"].update(data)
+    return Config().with_values(values)
 
-    result = fit(FitConfig(hidden=16, epochs=1, duration=8.0, batch_size=128), tmp_path, progress=False)
+
+def test_fit_metrics_match_the_exported_model(tmp_path):
+    c = tiny()
+    result = fit(c, tmp_path, progress=False)
     lstm = lbmpc.Lstm.load(result.model_path)
     # rebuild the test windows the way fit did, then predict with C++
-    from lbmpc.learning import feature_rows as rows
     from lbmpc.plant import ActualPlant, paper_excitation, simulate
 
-    c = FitConfig(hidden=16, epochs=1, duration=8.0, batch_size=128)
-    params = lbmpc.ArmParams().perturbed(c.uncertainty, c.seed)
-    sim = simulate(ActualPlant(params, dt=c.dt, noise_variance=c.noise_variance, seed=c.seed),
-                   np.zeros(8), paper_excitation(800, c.dt, c.amplitude, c.omega))  # fmt: skip
-    dx = residuals(lbmpc.FlexibleArm(lbmpc.ArmParams()), sim.x, sim.u, c.dt)
-    data = split_windows(*rows("paper", sim.x, sim.u, dx), c.window, c.train_fraction)
+    d, seed = c.data, c.training.seed
+    params = lbmpc.ArmParams().perturbed(c.plant.uncertainty, seed)
+    sim = simulate(ActualPlant(params, dt=d.dt, noise_variance=c.plant.noise_variance, seed=seed),
+                   np.zeros(8), paper_excitation(800, d.dt, d.amplitude, d.omega))  # fmt: skip
+    dx = residuals(lbmpc.FlexibleArm(lbmpc.ArmParams()), sim.x, sim.u, d.dt)
+    data = split_windows(*feature_rows("paper", sim.x, sim.u, dx), d.window, d.train_fraction)
     predicted = np.array([lstm.predict(w) for w in data.test_windows])
     rmse = np.sqrt(np.mean((predicted - data.test_targets) ** 2, axis=0))
     np.testing.assert_allclose(rmse, result.metrics["test"]["rmse"], rtol=1e-4)
@@ -260,13 +245,56 @@ def test_predict_raw_denormalizes():
     np.testing.assert_allclose(predict_raw(model, norm, w), z * [2.0, 3.0] + [5.0, -5.0], rtol=1e-6)
 
 
+def paper_metadata(**changes):
+    meta = {"feature_set": "paper", "window": 5, "nx": 2, "dt": 0.01, "nominal_fingerprint": "0123456789abcdef"}
+    return {**meta, **changes}
+
+
+@pytest.mark.parametrize("missing", REQUIRED_METADATA)
+def test_export_refuses_missing_required_metadata_and_names_it(tmp_path, missing):
+    model = small_model(0)  # n_in = 4 = FeatureLayout.of("paper", 2).width
+    norm = Normalization(np.zeros(4), np.ones(4), np.zeros(2), np.ones(2))
+    meta = paper_metadata()
+    del meta[missing]
+    with pytest.raises(ValueError, match=re.escape(f"missing required key(s) {missing}") + "$"):
+        export(model, tmp_path / "m.safetensors", norm, meta)
+    assert not (tmp_path / "m.safetensors").exists()
+    with pytest.raises(ValueError, match="window, nx, dt, nominal_fingerprint"):
+        export(model, tmp_path / "m.safetensors", norm, {"feature_set": "paper"})
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"feature_set": "state"}, "n_in = 4 is not the width 6 of feature set 'state' with nx = 2"),
+        ({"nx": 3}, "nx: expected the model's n_out = 2, got 3"),
+        ({"window": 0}, "window: expected an integer in 1..64, got 0"),
+        ({"dt": 0.0}, "dt: expected a sampling time > 0"),
+        ({"nominal_fingerprint": ""}, "nominal_fingerprint: expected ArmParams.fingerprint()"),
+        ({"hidden": 16}, "hidden are written from the model"),
+    ],
+)
+def test_export_refuses_metadata_that_does_not_fit_the_model(tmp_path, changes, message):
+    norm = Normalization(np.zeros(4), np.ones(4), np.zeros(2), np.ones(2))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        export(small_model(0), tmp_path / "m.safetensors", norm, paper_metadata(**changes))
+
+
+def test_export_writes_the_given_metadata_for_the_cpp_loader(tmp_path):
+    norm = Normalization(np.zeros(4), np.ones(4), np.zeros(2), np.ones(2))
+    path = export(small_model(0), tmp_path / "m.safetensors", norm, paper_metadata(window=np.int64(3), dt=0.02))
+    lstm = lbmpc.Lstm.load(path)
+    assert (lstm.feature_set, lstm.window, lstm.nx, lstm.n_in, lstm.hidden, lstm.layers) == ("paper", 3, 2, 4, 16, 2)
+    assert lstm.dt == 0.02 and lstm.nominal_fingerprint == "0123456789abcdef"
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--uncertainty", "1.5"], "uncertainty: expected [0, 1)"),
-        (["--hidden", "4"], "hidden: expected 8..1024"),
-        (["--config", "MISSING.toml"], "MISSING.toml"),
-        (["--feature-set", "all"], "feature_set: expected paper or state"),
+        (["--uncertainty", "1.5"], "[plant] uncertainty: expected [0, 1), got 1.5"),
+        (["--hidden", "4"], "[model] hidden: expected 8..1024"),
+        (["--config", "MISSING.toml"], "MISSING.toml: no such file"),
+        (["--feature-set", "all"], "[data] feature_set: expected paper or state"),
     ],
 )
 def test_fit_command_bad_input_exits_2_with_a_message(tmp_path, capsys, args, message):
@@ -291,12 +319,10 @@ def test_fit_command_unknown_option_exits_2_without_traceback(tmp_path):
 
 
 def test_without_noise_the_noise_free_residual_is_the_measured_one(tmp_path):
-    from lbmpc.learning import fit
-
-    result = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256, noise_variance=0.0), tmp_path, False)
-    m = result.metrics
+    quiet = tiny(duration=6.0).with_values({"plant": {"noise_variance": 0.0}})
+    m = fit(quiet, tmp_path, False).metrics
     np.testing.assert_allclose(m["test_vs_noise_free_residual"]["rmse"], m["test"]["rmse"], rtol=1e-12)
-    noisy = fit(FitConfig(hidden=8, epochs=1, duration=6.0, batch_size=256), tmp_path / "noisy", False).metrics
+    noisy = fit(tiny(duration=6.0), tmp_path / "noisy", False).metrics
     # with noise, the measured residual carries the unpredictable noise on top of the noise-free one
     assert np.all(
         np.array(noisy["test"]["rmse_zero_prediction"])

@@ -150,12 +150,15 @@ def test_missing_metadata_key(tmp_path):
     assert "lacks the key 'dt'" in load_error(tmp_path / "m")
 
 
-def test_export_with_inconsistent_metadata_fails_at_load(tmp_path):
+def test_export_refuses_metadata_inconsistent_with_the_model(tmp_path):
+    # The layout check of the loader (test_metadata_mismatch) is also made by export, before writing.
     torch.manual_seed(0)
     model = ResidualLSTM(6, 4, hidden=8, layers=1)
     norm = Normalization(np.zeros(6), np.ones(6), np.zeros(4), np.ones(4))
-    path = export(model, tmp_path / "m.safetensors", norm, {"feature_set": "state", "nx": 4})
-    assert "feature set 'state'" in load_error(path)
+    meta = {"feature_set": "state", "nx": 4, "window": 5, "dt": 0.01, "nominal_fingerprint": "abc"}
+    with pytest.raises(ValueError, match="feature set 'state'"):
+        export(model, tmp_path / "m.safetensors", norm, meta)
+    assert not (tmp_path / "m.safetensors").exists()
 
 
 def test_predict_rejects_bad_windows():

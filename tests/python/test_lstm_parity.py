@@ -20,6 +20,10 @@ CASES = [
 ]
 
 
+def metadata(feature_set, nx, window):
+    return {"feature_set": feature_set, "nx": nx, "window": window, "dt": 0.01, "nominal_fingerprint": "test"}
+
+
 def torch_reference(model, norm, window):
     z = torch.from_numpy(norm.normalize_features(window)[None].astype(np.float32))
     with torch.inference_mode():
@@ -37,8 +41,7 @@ def test_cpp_forward_pass_matches_pytorch(tmp_path, hidden, layers, nx, window, 
     norm = Normalization(
         rng.normal(size=n_in), rng.uniform(0.5, 2.0, n_in), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
     )
-    path = export(model, tmp_path / "model.safetensors", norm,
-                  {"feature_set": feature_set, "nx": nx, "window": window, "dt": 0.01})  # fmt: skip
+    path = export(model, tmp_path / "model.safetensors", norm, metadata(feature_set, nx, window))
     model.eval()  # dropout off, as the exported model is used
     lstm = lbmpc.Lstm.load(path)
     assert (lstm.window, lstm.n_in, lstm.n_out, lstm.hidden, lstm.layers) == (
@@ -70,7 +73,7 @@ def test_parity_detects_a_wrong_gate_order(tmp_path):
         for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
             p = getattr(model.lstm, name)
             p.copy_(torch.cat([p[:32], p[48:64], p[32:48]]))
-    export(model, tmp_path / "swapped.safetensors", norm, {"nx": 8})
+    export(model, tmp_path / "swapped.safetensors", norm, metadata("paper", 8, 5))
     got = lbmpc.Lstm.load(tmp_path / "swapped.safetensors").predict(w)
     assert np.max(np.abs(got - expected)) > 1e-3 * np.max(np.abs(expected))
 
@@ -94,7 +97,7 @@ def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden, lay
     norm = Normalization(
         rng.normal(size=nx + 2), rng.uniform(0.5, 2.0, nx + 2), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
     )
-    path = export(model, tmp_path / "m.safetensors", norm, {"nx": nx, "window": window})
+    path = export(model, tmp_path / "m.safetensors", norm, metadata("paper", nx, window))
     lstm = lbmpc.Lstm.load(path)
     assert lstm.uses_wavefront == wavefront
     rows = norm.x_mean + norm.x_std * rng.normal(size=(count + window - 1, nx + 2))
