@@ -1,8 +1,8 @@
 """The "actual" plant of the experiments: the arm with perturbed parameters plus joint-torque noise.
 
-DESIGN.md section 2: every inertial and stiffness parameter is scaled by (1 + level * s_i), s_i = +-1 from a
-seed (``ArmParams.perturbed``), and a Gaussian white torque ``w_k ~ N(0, noise_variance)`` is added to each joint
-and held over one sample. Every random draw takes a seed.
+Every inertial and stiffness parameter is scaled by (1 + level * s_i), s_i = +-1 from a seed
+(``ArmParams.perturbed``; the paper's levels are 0.2 and 0.4), and a Gaussian white torque
+``w_k ~ N(0, noise_variance)`` is added to each joint and held over one sample. Every random draw takes a seed.
 """
 
 from __future__ import annotations

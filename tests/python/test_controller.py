@@ -137,7 +137,7 @@ def track_default_circle(arm, feasible=None):
 
 
 def test_nominal_mpc_tracks_the_default_circle_within_5_mm_with_the_feasible_reference(arm):
-    # The target: tip RMSE <= 5 mm. The state and input reference from feasible_reference (a motion of the
+    # The project's target: tip RMSE <= 5 mm. The state and input reference from feasible_reference (a motion of the
     # nominal model, computed offline) tells the 0.2 s horizon how the link must bend; measured 0.03 mm.
     errors = track_default_circle(arm, feasible_reference(arm, circle_reference()))
     rmse = np.sqrt(np.mean(np.sum(errors**2, axis=1)))
