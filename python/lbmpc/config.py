@@ -6,8 +6,12 @@ type (the annotation), default, allowed values and help text. Constructing a tab
 ``dataclasses.replace`` checks too. Errors are ValueError naming the table and the key, e.g.
 ``[model] hidden: expected 8..1024, got 4``.
 
-To add a key: one ``key(...)`` field in its table class. To add a table: one ``Table`` subclass with its ``NAME``
-and one field of ``Config`` with that name (and, if `lbmpc fit` reads it, its name in ``FIT_TABLES``).
+To add a key: one ``key(...)`` field in its table class, e.g. in ``DataTable``
+``source: str = key("paper", one_of("paper", "closed_loop"), "where the training data come from")``.
+To add a table: one ``Table`` subclass with its ``NAME`` and one field of ``Config`` with that name, e.g.
+``class ResidualTable(Table)`` with ``NAME = "residual"`` and ``model: str = key("lstm", one_of("lstm", "linear"),
+"residual model")``, and ``residual: ResidualTable = field(default_factory=ResidualTable)`` in ``Config`` (plus its
+name in ``FIT_TABLES`` if `lbmpc fit` reads it; its keys then become `lbmpc fit` options).
 
 [mpc] and [feedback] hold fields of ``lbmpc.MpcSettings`` and ``lbmpc.baselines.FeedbackSettings``, which define
 and check them; their sampling time is [data] dt, so they have no dt key.
@@ -23,6 +27,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from lbmpc._core import FEATURE_SETS, LSTM_LIMITS, MpcSettings
+from lbmpc.baselines import FeedbackSettings
 
 __all__ = [
     "FIT_TABLES",
@@ -131,7 +136,7 @@ class Table:
     NAME: ClassVar[str]
 
     def __post_init__(self) -> None:
-        for f in fields(self):  # type: ignore[arg-type]
+        for f in fields(self):
             convert, words = _TYPES[f.type]
             value = getattr(self, f.name)
             try:
@@ -232,14 +237,8 @@ def _settings_keys(settings_class: type) -> set[str]:
     return names - {"dt"}
 
 
-def _feedback_settings_class() -> type:
-    from lbmpc.baselines import FeedbackSettings
-
-    return FeedbackSettings
-
-
-# Tables whose keys and checks belong to a settings class of the library: table -> the class (lazily).
-_SETTINGS_TABLES: dict[str, Callable[[], type]] = {"mpc": lambda: MpcSettings, "feedback": _feedback_settings_class}
+# Tables whose keys and checks belong to a settings class of the library: table -> the class.
+_SETTINGS_TABLES: dict[str, type] = {"mpc": MpcSettings, "feedback": FeedbackSettings}
 
 
 @dataclass(frozen=True)
@@ -259,7 +258,7 @@ class Config:
             self._settings(table)  # unknown keys and bad values fail here, before any work
 
     def _settings(self, table: str) -> Any:
-        settings_class = _SETTINGS_TABLES[table]()
+        settings_class = _SETTINGS_TABLES[table]
         values = getattr(self, table)
         if "dt" in values:
             raise ValueError(f"[{table}] dt: unknown key (the sampling time is [data] dt)")
@@ -275,7 +274,7 @@ class Config:
         """``lbmpc.MpcSettings`` of [mpc], dt = [data] dt."""
         return self._settings("mpc")
 
-    def feedback_settings(self) -> Any:
+    def feedback_settings(self) -> FeedbackSettings:
         """``lbmpc.baselines.FeedbackSettings`` of [feedback], dt = [data] dt."""
         return self._settings("feedback")
 
@@ -293,7 +292,7 @@ class Config:
                 raise ValueError(f"[{table}]: expected a table of keys, got {entries!r}")
             current = getattr(self, table)
             if isinstance(current, Table):
-                _check_keys(table, entries, {f.name for f in fields(current)})  # type: ignore[arg-type]
+                _check_keys(table, entries, {f.name for f in fields(current)})
                 changes[table] = replace(current, **entries)
             else:
                 changes[table] = {**current, **entries}

@@ -33,7 +33,7 @@ def torch_reference(model, norm, window):
 
 @pytest.mark.parametrize(("hidden", "layers", "nx", "window", "feature_set"), CASES)
 def test_cpp_forward_pass_matches_pytorch(tmp_path, hidden, layers, nx, window, feature_set):
-    n_in = nx + 2 if feature_set == "paper" else 2 * nx + 2
+    n_in = lbmpc.FeatureLayout.of(feature_set, nx).width
     torch.manual_seed(hidden * 100 + layers * 10 + nx)
     model = ResidualLSTM(n_in, nx, hidden=hidden, layers=layers, dropout=0.3)
     # Non-zero biases everywhere (PyTorch's default init already draws them uniformly).
