@@ -66,9 +66,10 @@ def _fit_options() -> list[tuple[str, str, object]]:
 def _add_fit(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fit",
-        help="train the residual LSTM on the actual plant (the paper's Fig. 5)",
-        description="Build the residual data set from the actual plant, train the LSTM, export it, and write "
-        "model.safetensors, fit_metrics.json and fig5_residuals.png to --out. Settings come from --config "
+        help="learn the model of the actual plant (the paper's Fig. 5: the residual LSTM)",
+        description="Collect the training data on the actual plant ([data] source), fit the [model] kind (the "
+        "residual LSTM by default, exported as model.safetensors) and write fit_metrics.json and "
+        "fig5_residuals.png to --out. Settings come from --config "
         "(default: the paper's values, as in configs/paper.toml); every key of its [plant], [data], [model] and "
         "[training] tables can be overridden below.",
     )
@@ -84,44 +85,75 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
 
 def _run_fit(args: argparse.Namespace) -> int:
     from lbmpc.config import load
-    from lbmpc.learning import fit
+    from lbmpc.experiments import _fit_summary
+    from lbmpc.learned_model import learn
 
     overrides: dict[str, dict] = {}
     for table, name, _ in _fit_options():
         if getattr(args, name) is not None:
             overrides.setdefault(table, {})[name] = getattr(args, name)
-    result = fit(load(args.config, overrides), args.out, progress=not args.quiet)
-    test = result.metrics["test"]
-    print(f"wrote {result.model_path}, {result.metrics_path} and {result.figure_path} in {result.wall_time_s:.1f} s")
-    print("test R^2 per state component: " + ", ".join(f"{r:.3f}" for r in test["r2"]))
+    config = load(args.config, overrides)
+    model = learn(config, config.plant.uncertainty, config.training.seed, args.out, progress=not args.quiet)
+    summary = _fit_summary(config.training.seed, model.metrics)
+    files = {"lstm": "model.safetensors", "linear": "linear_residual.npz", "parametric": "parameters.json"}
+    print(f"wrote {args.out / files[model.kind]}, {args.out / 'fit_metrics.json'} and "
+          f"{args.out / 'fig5_residuals.png'} in {model.metrics['wall_time_s']:.1f} s")  # fmt: skip
+    if summary["r2_vs_noise_free"] is not None:
+        print("R^2 against the noise-free residual per state component: "
+              + ", ".join(f"{r:.3f}" for r in summary["r2_vs_noise_free"]))  # fmt: skip
     return 0
+
+
+def _parse_set(items: list[str] | None) -> dict[str, dict]:
+    """--set TABLE.KEY=VALUE (VALUE in TOML syntax; a bare word is a string) as {table: {key: value}}."""
+    import tomllib
+
+    overrides: dict[str, dict] = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        table, dot, key = name.partition(".")
+        if not (sep and dot and table and key):
+            raise ValueError(f"--set: expected TABLE.KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        overrides.setdefault(table, {})[key] = value
+    return overrides
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "reproduce",
-        help="the paper's Sec. IV: LB-MPC, nominal MPC and feedback at each uncertainty level (Figs. 5-8)",
-        description="For each level and seed: build the actual plant, generate the paper's data set, train the "
-        "LSTM, run LB-MPC, nominal MPC and the feedback baseline on the actual plant with noise (default circle "
-        "and held-out lemniscate), and write results.json, the figures and report.md to --out.",
+        help="the paper's Sec. IV: LB-MPC, nominal MPC, feedback and the oracle at each uncertainty level (Figs. 5-8)",
+        description="For each level and seed: build the actual plant, learn its model by the config's recipe (the "
+        "paper's data set and LSTM by default), run LB-MPC, nominal MPC, the feedback baseline and the oracle MPC "
+        "(the actual plant's own model: a lower bound) on the actual plant with noise (default circle and held-out "
+        "figure eight), and write results.json (with the gap closure of LB-MPC), the figures and report.md to --out.",
     )
     p.add_argument("--config", type=Path, default=None, help="TOML config (default: the paper's settings)")
     p.add_argument("--levels", type=float, nargs="+", default=None, help="[experiment] levels: uncertainty levels")
     p.add_argument("--seeds", type=int, default=None, help="[experiment] seeds: number of seeds per level")
     p.add_argument("--quick", action="store_true", help="small network, 3 s runs, one level: a smoke test")
+    p.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE", help="override one key of the config "
+                   "(TOML syntax, e.g. --set model.kind='\"linear\"' or --set data.rounds=1); repeatable")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=_run_reproduce)
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
-    from lbmpc.experiments import load_config, reproduce
+    from lbmpc.experiments import TABLE_TITLES, load_config, reproduce
 
-    config = load_config(args.config, quick=args.quick, levels=args.levels, seeds=args.seeds)
+    config = load_config(args.config, quick=args.quick, levels=args.levels, seeds=args.seeds,
+                         overrides=_parse_set(args.set))  # fmt: skip
     results = reproduce(config, args.out, progress=not args.quiet)
-    for level, entry in results["levels"].items():
-        row = ", ".join(f"{name} {1e3 * entry[name]['rmse']:.1f} mm" for name in entry)
-        print(f"uncertainty {level}: tip RMSE {row}")
+    for table, title in TABLE_TITLES.items():
+        for level, entry in results.get(table, {}).items():
+            row = ", ".join(f"{name} {1e3 * entry[name]['rmse']:.2f} mm" for name in ("lbmpc", "mpc", "feedback",
+                                                                                       "oracle"))  # fmt: skip
+            gap = entry["gap_closed"]["mean"]
+            print(f"{title}, uncertainty {level}: tip RMSE {row}; gap closed {'n/a' if gap is None else f'{gap:.2f}'}")
     print(
         f"wrote {args.out / 'results.json'}, {args.out / 'report.md'} and the figures in {results['wall_time_s']:.0f} s"
     )

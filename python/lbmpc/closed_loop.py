@@ -16,9 +16,9 @@ from tqdm import tqdm
 from lbmpc.baselines import FeedbackController
 from lbmpc.metrics import tip_rmse
 from lbmpc.plant import ActualPlant
-from lbmpc.reference import horizon_window
+from lbmpc.tracking import PathTracker
 
-__all__ = ["ClosedLoopResult", "FeedbackPolicy", "MpcPolicy", "Policy", "run_closed_loop"]
+__all__ = ["ClosedLoopResult", "FeedbackPolicy", "Policy", "TrackerPolicy", "run_closed_loop"]
 
 
 class Policy(Protocol):
@@ -27,32 +27,20 @@ class Policy(Protocol):
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]: ...
 
 
-class MpcPolicy:
-    """An ``lbmpc.Controller``: at sample k it gets the reference of samples k+1 .. k+H, and, when a
-    ``FeasibleReference`` (``lbmpc.feasible_reference``) is given, its states and inputs over the horizon."""
+class TrackerPolicy:
+    """An ``lbmpc.PathTracker`` (the MPC with the reference motion of its own prediction model, or a given one)."""
 
-    def __init__(self, controller, reference: np.ndarray, feasible=None):
-        self.controller = controller
-        self.reference = np.asarray(reference, dtype=float)
-        self.horizon = controller.settings.horizon
-        self.feasible = feasible
-        if feasible is not None and len(feasible.states) != len(self.reference):
-            raise ValueError(
-                f"feasible: expected a trajectory of {len(self.reference)} samples (the reference), got"
-                f" {len(feasible.states)}"
-            )
+    def __init__(self, tracker: PathTracker):
+        self.tracker = tracker
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray) -> None:
-        self.controller.reset(x0, u_prev)
+        self.tracker.reset(x0, u_prev)
 
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]:
-        tip_targets = horizon_window(self.reference, k, self.horizon)
-        if self.feasible is None:
-            u = np.array(self.controller.step(x, tip_targets))
-        else:
-            states, inputs = self.feasible.window(k, self.horizon)
-            u = np.array(self.controller.step(x, tip_targets, states, inputs))
-        info = self.controller.info
+        if k != self.tracker.k:
+            raise ValueError(f"step: the tracker is at sample {self.tracker.k}, the loop at {k}")
+        u = self.tracker.step(x)
+        info = self.tracker.info
         return u, {"failed": bool(info["fallback"]) or not bool(info["solved"]), "step_us": info["time_total_us"]}
 
 

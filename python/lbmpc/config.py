@@ -176,16 +176,30 @@ class DataTable(Table):
     feature_set: str = key("paper", one_of(*FEATURE_SETS), 'feature rows: "paper" [dx, u] or "state" [x, dx, u]')
     window: int = key(5, lstm_limit("window"), "p, rows per window")
     train_fraction: float = key(0.8, interval(0, 1, lo_open=True, hi_open=True), "first part train, rest test")
+    source: str = key(
+        "paper", one_of("paper", "closed_loop"),
+        'training data: "paper" (the cosine excitation above) or "closed_loop" (MPC runs on random training paths)',
+    )  # fmt: skip
+    training_paths: int = key(
+        4, integers(1, 1000), "closed_loop: random training paths per round (never the evaluation)"
+    )
+    rounds: int = key(0, integers(0, 100), "closed_loop: refits after the first, each on the data of the last model")
 
 
 @dataclass(frozen=True)
 class ModelTable(Table):
-    """[model]: the residual LSTM."""
+    """[model]: the learned model: the residual LSTM, a linear residual or fitted physical parameters."""
 
     NAME: ClassVar[str] = "model"
+    kind: str = key(
+        "lstm", one_of("lstm", "linear", "parametric"),
+        'the residual LSTM, the linear residual on physics-shaped features, or the arm with fitted parameters',
+    )  # fmt: skip
     hidden: int = key(512, lstm_limit("hidden"), "LSTM units per layer")
     layers: int = key(2, lstm_limit("layers"), "stacked LSTM layers")
     dropout: float = key(0.3, interval(0, 1, hi_open=True), "between LSTM layers only (PyTorch semantics)")
+    ridge: float = key(1e-6, NON_NEGATIVE, "linear: ridge penalty per sample on the standardized features")
+    prior_std: float = key(0.5, POSITIVE, "parametric: prior standard deviation of each log parameter ratio")
 
 
 @dataclass(frozen=True)
@@ -219,7 +233,16 @@ class ExperimentTable(Table):
     circle_radius: float = key(0.2, POSITIVE, "default trajectory: circle radius [m]")
     lemniscate_depth: float = key(0.25, POSITIVE, "held-out figure eight: inward extent [m]")
     lemniscate_width: float = key(0.12, POSITIVE, "held-out figure eight: lateral extent [m]")
-    reference: str = key("feasible", one_of("feasible", "rigid"), "state/input reference of all three controllers")
+    reference: str = key("feasible", one_of("feasible", "rigid"), "state/input reference of all the controllers")
+    lbmpc_reference: str = key(
+        "nominal", one_of("nominal", "model"),
+        "feasible reference of LB-MPC: the nominal model's motion, or the motion of its own learned model",
+    )  # fmt: skip
+    trajectories: str = key(
+        "evaluation", one_of("evaluation", "validation"),
+        "run on the circle and the held-out figure eight, or on random validation paths (to choose a recipe)",
+    )  # fmt: skip
+    validation_paths: int = key(4, integers(1, 1000), "validation: random paths per level and seed")
 
     def check_together(self) -> None:
         if self.run_time > self.duration:

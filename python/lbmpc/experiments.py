@@ -1,14 +1,22 @@
-"""The paper reproduction (Sec. IV): three controllers on the actual plant at each uncertainty level and seed.
+"""The paper reproduction (Sec. IV) and its judge: LB-MPC against nominal MPC, feedback and the oracle.
 
-For each level and seed: the actual plant (nominal parameters perturbed by ``level`` with that seed), the paper's
-data set and LSTM (``lbmpc.learning.fit``), then LB-MPC (nominal model + that LSTM), nominal MPC (same settings, no
-LSTM) and the decoupled feedback baseline, each run for ``duration`` seconds on the actual plant with torque noise,
-the same noise sequence for all three, on the default circle and on the held-out lemniscate (never used to tune
-anything). The three controllers get the same state and input reference along each trajectory: by default the
-``feasible_reference`` of the nominal model (computed once, offline; the MPCs' state and increment reference, the
-feedback baseline's feedforward and LQR set point), or the rigid inverse kinematics and rigid inverse dynamics
-(``reference = "rigid"``, modes at rest; the paper's decoupled design). Metrics: tip RMSE of eq. (26) in x, y and
-combined, and the input and timing statistics.
+For each level and seed: the actual plant (nominal parameters perturbed by ``level`` with that seed), the learned
+model of the config's recipe (``lbmpc.learned_model.learn``: the paper's data set and LSTM by default), then four
+controllers, each run for ``run_time`` seconds on the actual plant with the same torque-noise sequence, on the default
+circle and on the held-out figure eight (never used to tune anything), or, with [experiment] trajectories =
+"validation", on random validation paths (to choose a recipe without the evaluation paths):
+
+- ``lbmpc``: the MPC with the learned prediction model; its reference motion is the nominal model's or, with
+  [experiment] lbmpc_reference = "model", its own model's (``feasible_reference`` of the learned model);
+- ``mpc``: the same MPC with the nominal model and the nominal reference motion;
+- ``feedback``: the decoupled feedback baseline on the nominal reference motion;
+- ``oracle``: the same MPC with the actual plant's own model and reference motion: a lower bound of what this
+  controller can do with a perfect model, not a competitor.
+
+With [experiment] reference = "rigid" every controller uses the rigid inverse kinematics (modes at rest) instead of
+a reference motion (the paper's decoupled design). Metrics: tip RMSE of eq. (26), the input and timing statistics,
+and the gap closure of LB-MPC, ``gap_closed = (rmse_mpc - rmse_lbmpc) / (rmse_mpc - rmse_oracle)`` (1: as good as
+the oracle, 0: no better than nominal MPC), per seed and as a mean.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import numpy as np
 
 from lbmpc.config import Config, load
 
-CONTROLLERS = ("lbmpc", "mpc", "feedback")
+CONTROLLERS = ("lbmpc", "mpc", "feedback", "oracle")
 TRAJECTORIES = ("default", "heldout")
 TIMING_FIELDS = ("step_us_mean", "step_us_p99")
 
@@ -33,95 +41,109 @@ TIMING_FIELDS = ("step_us_mean", "step_us_p99")
 QUICK = {
     "model": {"hidden": 16, "layers": 1},
     "training": {"epochs": 1, "batch_size": 64, "threads": 1},
-    "data": {"duration": 30.0},
-    "experiment": {"levels": (0.2,), "run_time": 3.0},
+    "data": {"duration": 30.0, "training_paths": 1},
+    "experiment": {"levels": (0.2,), "run_time": 3.0, "validation_paths": 1},
 }
 
 
-def load_config(path: str | os.PathLike | None = None, *, quick: bool = False, levels=None, seeds=None) -> Config:
+def load_config(path: str | os.PathLike | None = None, *, quick: bool = False, levels=None, seeds=None,
+                overrides=None) -> Config:  # fmt: skip
     """The reproduce config of a TOML file (``lbmpc.config``; None: the paper's values). ``quick`` shrinks the
-    network and the runs; explicit ``levels`` / ``seeds`` override the file."""
-    overrides = {table: dict(values) for table, values in QUICK.items()} if quick else {}
-    experiment = overrides.setdefault("experiment", {})
+    network and the runs; explicit ``levels`` / ``seeds`` and ``overrides`` ({table: {key: value}}) replace the
+    file's values."""
+    merged = {table: dict(values) for table, values in QUICK.items()} if quick else {}
+    for table, values in (overrides or {}).items():
+        merged.setdefault(table, {}).update(values)
+    experiment = merged.setdefault("experiment", {})
     if levels is not None:
         experiment["levels"] = tuple(levels)
     if seeds is not None:
         experiment["seeds"] = seeds
-    return load(path, overrides)
+    return load(path, merged)
 
 
-def trajectories(config: Config, L1: float, L2: float) -> dict[str, np.ndarray]:
-    from lbmpc.reference import circle_reference, lemniscate_reference
+def trajectories(config: Config, seed: int, L1: float, L2: float) -> dict[str, np.ndarray]:
+    """The paths the controllers run on: the evaluation paths, or [experiment] validation_paths random paths."""
+    from lbmpc import ArmParams, FlexibleArm
+    from lbmpc.data_sources import VALIDATION_SEED_OFFSET, evaluation_paths, random_paths
 
-    e, dt = config.experiment, config.data.dt
+    if config.experiment.trajectories == "evaluation":
+        return evaluation_paths(config, L1, L2)
+    arm = FlexibleArm(ArmParams(n_modes=config.plant.n_modes))
+    paths = random_paths(config, arm, config.experiment.validation_paths, VALIDATION_SEED_OFFSET + seed)
+    return {f"validation_{i}": path for i, path in enumerate(paths)}
+
+
+def _reference_quality(motion) -> dict | None:
+    if motion is None:
+        return None
     return {
-        "default": circle_reference(e.duration, dt, e.circle_radius, L1, L2),
-        "heldout": lemniscate_reference(e.duration, dt, e.lemniscate_depth, e.lemniscate_width, L1, L2),
+        "tip_rmse": float(motion.tip_rmse),
+        "max_tip_error": float(getattr(motion, "max_tip_error", np.nan)),
+        "bound_active_samples": int(getattr(motion, "bound_active_samples", 0)),
+        "iterations": int(motion.iterations),
     }
 
 
 def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progress: bool = True) -> dict:
-    """Fit the LSTM for one actual plant, then run the three controllers on both trajectories."""
-    from lbmpc import ArmParams, Controller, FlexibleArm, Lstm
+    """Learn the model of one actual plant, then run the four controllers on every trajectory."""
+    from lbmpc import ArmParams, FlexibleArm
     from lbmpc.baselines import FeedbackController
-    from lbmpc.closed_loop import FeedbackPolicy, MpcPolicy, run_closed_loop
-    from lbmpc.feasible_reference import feasible_reference
-    from lbmpc.learning import fit
+    from lbmpc.closed_loop import FeedbackPolicy, TrackerPolicy, run_closed_loop
+    from lbmpc.learned_model import learn
     from lbmpc.plant import ActualPlant
+    from lbmpc.tracking import REST_AFTER_PATH, PathTracker
 
-    run_config = config.with_values({"plant": {"uncertainty": level}, "training": {"seed": seed}})
-    fit_dir = out_dir / "fits" / f"level_{level:g}_seed_{seed}"
-    fitted = fit(run_config, fit_dir, progress=progress)
-    lstm = Lstm.load(str(fitted.model_path))
-
+    model = learn(config, level, seed, out_dir / "fits" / f"level_{level:g}_seed_{seed}", progress)
     nominal_params = ArmParams(n_modes=config.plant.n_modes)
     nominal = FlexibleArm(nominal_params)
-    actual_params = nominal_params.perturbed(level, seed)
-    mpc_settings = config.mpc_settings()
-    feedback_settings = config.feedback_settings()
-    e, dt, substeps = config.experiment, config.data.dt, config.plant.substeps
+    actual = FlexibleArm(nominal_params.perturbed(level, seed))
+    settings = config.mpc_settings()
+    e, dt = config.experiment, config.data.dt
+    kind = "model" if e.reference == "feasible" else "rigid"
+    steps = round(e.run_time / dt)
     runs: dict = {}
-    for name, reference in trajectories(config, nominal_params.L1, nominal_params.L2).items():
-        used_reference, feasible = reference, None
-        if e.reference == "feasible":
-            # Over the samples the run uses (its steps plus one horizon) and 2 s more, so that the end of the
-            # optimized motion (brought to rest) does not shape the part the controllers see.
-            used = min(
-                len(reference),
-                round(e.run_time / dt) + mpc_settings.horizon + round(2.0 / dt) + 1,
-            )
-            used_reference = reference[:used]
-            feasible = feasible_reference(
-                nominal, used_reference, dt, substeps=mpc_settings.substeps, u_max=mpc_settings.u_max,
-                du_max=mpc_settings.du_max,
-            )  # fmt: skip
-        policies = {
-            "lbmpc": MpcPolicy(
-                Controller(nominal=nominal, settings=mpc_settings, residual=lstm), used_reference, feasible
-            ),
-            "mpc": MpcPolicy(Controller(nominal=nominal, settings=mpc_settings), used_reference, feasible),
-            "feedback": FeedbackPolicy(FeedbackController(nominal, used_reference, feedback_settings, feasible)),
+    references: dict = {}
+    for name, path in trajectories(config, seed, nominal_params.L1, nominal_params.L2).items():
+        # The part of the path a run uses, one horizon and 2 s more: the motion's own end (brought to rest) must not
+        # shape what the controllers see.
+        used = path[: min(len(path), steps + settings.horizon + round(REST_AFTER_PATH / dt) + 1)]
+        mpc = PathTracker(nominal, used, settings, reference=kind)
+        trackers = {
+            "lbmpc": model.tracker(used, settings, config, nominal_motion=mpc.motion),
+            "mpc": mpc,
+            "oracle": PathTracker(actual, used, settings, reference=kind),
         }
+        feedback = FeedbackController(nominal, mpc.targets, config.feedback_settings(), mpc.motion)
+        policies = {
+            "lbmpc": TrackerPolicy(trackers["lbmpc"]),
+            "mpc": TrackerPolicy(mpc),
+            "feedback": FeedbackPolicy(feedback),
+            "oracle": TrackerPolicy(trackers["oracle"]),
+        }
+        references[name] = {c: _reference_quality(t.motion) for c, t in trackers.items()}
         runs[name] = {}
         for controller, policy in policies.items():
-            plant = ActualPlant(
-                actual_params,
-                dt=dt,
-                noise_variance=e.noise_variance,
-                seed=seed + e.noise_seed_offset,
-                substeps=substeps,
-            )
+            plant = ActualPlant(actual.params, dt=dt, noise_variance=e.noise_variance, seed=seed + e.noise_seed_offset,
+                                substeps=config.plant.substeps)  # fmt: skip
             label = f"{controller:8s} level {level:g} seed {seed} {name}"
             runs[name][controller] = run_closed_loop(
-                policy, plant, reference, progress=progress, label=label, steps=round(e.run_time / dt)
+                policy, plant, path, progress=progress, label=label, steps=min(steps, len(path) - 1)
             )
-    return {"fit": fitted, "runs": runs}
+    return {"model": model, "runs": runs, "references": references}
+
+
+def gap_closed(rmse_lbmpc: float, rmse_mpc: float, rmse_oracle: float) -> float | None:
+    """(rmse_mpc - rmse_lbmpc) / (rmse_mpc - rmse_oracle); None when nominal MPC is as good as the oracle (within
+    1 um), where the gap to close is no larger than the noise of the runs."""
+    gap = rmse_mpc - rmse_oracle
+    return float((rmse_mpc - rmse_lbmpc) / gap) if gap > 1e-6 else None
 
 
 def _mean_entry(per_seed: list[dict]) -> dict:
     entry: dict = {}
     for key in per_seed[0]:
-        if key == "seed":
+        if key in ("seed", "path", "gap_closed"):
             continue
         values = [m[key] for m in per_seed]
         if isinstance(values[0], bool):
@@ -144,6 +166,51 @@ def git_revision() -> str:
         return "unknown"
 
 
+def _fit_summary(seed: int, metrics: dict) -> dict:
+    """The fit's figures per seed: the kind, R^2 of the residual against its noise-free part, the wall time."""
+    noise_free = metrics.get("test_vs_noise_free_residual") or metrics.get("in_sample_vs_noise_free_residual") or {}
+    summary = {"seed": seed, "kind": metrics.get("kind"), "r2_vs_noise_free": noise_free.get("r2"),
+               "wall_time_s": metrics.get("wall_time_s")}  # fmt: skip
+    if "test_loss" in metrics:
+        summary["test_loss"] = metrics["test_loss"][-1]
+        summary["r2"] = metrics["test"]["r2"]
+    if "log_ratios" in metrics:
+        summary["log_ratios"] = metrics["log_ratios"]
+    return summary
+
+
+def _gap_summary(per_seed_lbmpc: list[dict], per_seed_mpc: list[dict]) -> dict:
+    """Mean, spread and count of the gap closure over the runs, and how often LB-MPC beats nominal MPC."""
+    gaps = [m["gap_closed"] for m in per_seed_lbmpc]
+    ratios = np.array([a["rmse"] / b["rmse"] for a, b in zip(per_seed_lbmpc, per_seed_mpc, strict=True)])
+    defined = np.array([g for g in gaps if g is not None])
+
+    def stat(f):
+        return float(f(defined)) if len(defined) else None
+
+    return {
+        "mean": stat(np.mean),
+        "std": stat(np.std),
+        "min": stat(np.min),
+        "max": stat(np.max),
+        "per_seed": gaps,
+        "runs": len(gaps),
+        "lbmpc_beats_mpc": int(np.sum(ratios < 1.0)),
+        "worst_lbmpc_over_mpc": float(np.max(ratios)),
+    }
+
+
+def _table(per_run: dict) -> dict:
+    """{level: {controller: mean entry with per_seed}, "gap_closed": summary} from per-run metrics."""
+    table = {}
+    for level, by_controller in per_run.items():
+        entry = {c: _mean_entry(runs) for c, runs in by_controller.items()}
+        entry["gap_closed"] = _gap_summary(by_controller["lbmpc"], by_controller["mpc"])
+        entry["lbmpc"]["gap_closed"] = entry["gap_closed"]["mean"]
+        table[level] = entry
+    return table
+
+
 def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> dict:
     """Run everything, write results.json, the figures and report.md into out_dir; return the results."""
     from lbmpc import plots
@@ -152,39 +219,47 @@ def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     e = config.experiment
-    per_seed: dict = {t: {f"{lv:g}": {c: [] for c in CONTROLLERS} for lv in e.levels} for t in TRAJECTORIES}
-    examples: dict = {t: {} for t in TRAJECTORIES}  # the first seed's runs, for the figures
+    # table ("levels": the circle, "heldout": the figure eight, "validation": random paths) -> level -> controller
+    table_of = {"default": "levels", "heldout": "heldout"}
+    per_run: dict = {}
+    examples: dict = {}  # the first seed's runs of each trajectory, for the figures
     fit_metrics: dict = {}
+    references: dict = {}
     for level in e.levels:
+        lv = f"{level:g}"
         for seed in range(e.seeds):
             outcome = run_level_seed(config, level, seed, out, progress)
-            fit_metrics.setdefault(f"{level:g}", []).append(
-                {
-                    "seed": seed,
-                    "test_loss": outcome["fit"].metrics["test_loss"][-1],
-                    "r2": outcome["fit"].metrics["test"]["r2"],
-                }
-            )
-            if level == e.levels[0] and seed == 0:
-                shutil.copyfile(outcome["fit"].figure_path, out / "fig5_residuals.png")
+            model = outcome["model"]
+            fit_metrics.setdefault(lv, []).append(_fit_summary(seed, model.metrics))
+            references.setdefault(lv, []).append({"seed": seed, **outcome["references"]})
+            if level == e.levels[0] and seed == 0 and model.figure is not None:
+                shutil.copyfile(model.figure, out / "fig5_residuals.png")
             for trajectory, runs in outcome["runs"].items():
-                for controller, result in runs.items():
-                    per_seed[trajectory][f"{level:g}"][controller].append({"seed": seed, **result.metrics()})
+                metrics = {c: r.metrics() for c, r in runs.items()}
+                metrics["lbmpc"]["gap_closed"] = gap_closed(
+                    metrics["lbmpc"]["rmse"], metrics["mpc"]["rmse"], metrics["oracle"]["rmse"]
+                )
+                table = table_of.get(trajectory, "validation")
+                for controller, m in metrics.items():
+                    entry = {"seed": seed, **({"path": trajectory} if table == "validation" else {}), **m}
+                    per_run.setdefault(table, {}).setdefault(lv, {}).setdefault(controller, []).append(entry)
                 if seed == 0:
-                    examples[trajectory][f"{level:g}"] = runs
+                    examples.setdefault(trajectory, {})[lv] = runs
     results = {
         "config": config.as_dict(),
-        "levels": {lv: {c: _mean_entry(v[c]) for c in CONTROLLERS} for lv, v in per_seed["default"].items()},
-        "heldout": {lv: {c: _mean_entry(v[c]) for c in CONTROLLERS} for lv, v in per_seed["heldout"].items()},
+        **{table: _table(runs) for table, runs in per_run.items()},
         "fit": fit_metrics,
+        "references": references,
         "git_revision": git_revision(),
     }
+    shown = {t: examples[t] for t in list(examples)[:2]}
+    first = next(iter(shown))
     figures = {
         "fig5": "fig5_residuals.png",
-        "fig6": plots.plot_tracking_errors(examples["default"], out / "fig6_tracking_error.png").name,
-        "fig7": plots.plot_torques(examples["default"], out / "fig7_torques.png").name,
+        "fig6": plots.plot_tracking_errors(shown[first], out / "fig6_tracking_error.png").name,
+        "fig7": plots.plot_torques(shown[first], out / "fig7_torques.png").name,
         "fig8": plots.plot_rmse_levels(results, out / "fig8_rmse.png").name,
-        "tip_paths": plots.plot_tip_paths(examples, out / "tip_paths.png").name,
+        "tip_paths": plots.plot_tip_paths(shown, out / "tip_paths.png").name,
     }
     results["figures"] = figures
     results["wall_time_s"] = time.perf_counter() - start
@@ -193,22 +268,56 @@ def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True)
     return results
 
 
+TABLE_TITLES = {
+    "levels": "default trajectory (circle)",
+    "heldout": "held-out trajectory (figure eight)",
+    "validation": "random validation paths (for choosing a recipe)",
+}
+CONTROLLER_NAMES = {
+    "lbmpc": "LB-MPC",
+    "mpc": "nominal MPC",
+    "feedback": "feedback (FF + LQR)",
+    "oracle": "oracle MPC (lower bound)",
+}
+
+
+def _number(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
 def report_markdown(results: dict) -> str:
-    """The results table, the figures, the config and seeds, the wall time and the git revision."""
-    e = results["config"]["experiment"]
+    """The results tables (with the gap closure), the figures, the config and seeds, the wall time, the revision."""
+    e, m = results["config"]["experiment"], results["config"]["model"]
     lines = [
         "# lbmpc reproduce: report",
         "",
         f"git revision `{results['git_revision']}`, wall time {results['wall_time_s']:.0f} s, "
         f"levels {e['levels']}, seeds 0..{e['seeds'] - 1}, closed-loop runs of {e['run_time']} s (of {e['duration']} s "
         f"references) with torque noise "
-        f"variance {e['noise_variance']} (noise seed = seed + {e['noise_seed_offset']}).",
+        f"variance {e['noise_variance']} (noise seed = seed + {e['noise_seed_offset']}). Learned model: "
+        f"{m['kind']} from {results['config']['data']['source']} data; LB-MPC reference: {e['lbmpc_reference']} "
+        f"motion. The oracle MPC has the actual plant's model and reference motion: a lower bound, not a competitor.",
+        "",
+        "Gap closure G = (RMSE nominal MPC - RMSE LB-MPC) / (RMSE nominal MPC - RMSE oracle): 1 is as good as the "
+        "oracle, 0 no better than nominal MPC, < 0 worse.",
         "",
     ]
-    names = {"lbmpc": "LB-MPC", "mpc": "nominal MPC", "feedback": "feedback (FF + LQR)"}
-    for key, title in (("levels", "default trajectory (circle)"), ("heldout", "held-out trajectory (lemniscate)")):
+    for key, title in TABLE_TITLES.items():
+        if key not in results:
+            continue
         lines += [
             f"## Tip tracking, {title}",
+            "",
+            "| level | G mean (min .. max) | LB-MPC beats nominal MPC | worst LB-MPC / nominal MPC |",
+            "|---|---|---|---|",
+        ]
+        for level, entry in results[key].items():
+            g = entry["gap_closed"]
+            lines.append(
+                f"| {level} | {_number(g['mean'])} ({_number(g['min'])} .. {_number(g['max'])}) | "
+                f"{g['lbmpc_beats_mpc']} of {g['runs']} | {g['worst_lbmpc_over_mpc']:.2f} |"
+            )
+        lines += [
             "",
             "| level | controller | RMSE [mm] | RMSE x [mm] | RMSE y [mm] | max err [mm] | max abs u [N m] | "
             "max abs du [N m] | step mean [us] | step p99 [us] | QP fallbacks |",
@@ -216,18 +325,27 @@ def report_markdown(results: dict) -> str:
         ]
         for level, entry in results[key].items():
             for c in CONTROLLERS:
-                m = entry[c]
+                mc = entry[c]
                 cells = [
                     level,
-                    names[c],
-                    *(f"{1e3 * m[k]:.2f}" for k in ("rmse", "rmse_x", "rmse_y", "max_err")),
-                    f"{m['max_abs_u']:.2f}",
-                    f"{m['max_abs_du']:.3f}",
-                    f"{m['step_us_mean']:.0f}",
-                    f"{m['step_us_p99']:.0f}",
-                    str(m["qp_failures"]),
+                    CONTROLLER_NAMES[c],
+                    *(f"{1e3 * mc[k]:.2f}" for k in ("rmse", "rmse_x", "rmse_y", "max_err")),
+                    f"{mc['max_abs_u']:.2f}",
+                    f"{mc['max_abs_du']:.3f}",
+                    f"{mc['step_us_mean']:.0f}",
+                    f"{mc['step_us_p99']:.0f}",
+                    str(mc["qp_failures"]),
                 ]
                 lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", "Per seed, tip RMSE [mm] LB-MPC / nominal MPC / oracle and G:", ""]
+        for level, entry in results[key].items():
+            rows = zip(entry["lbmpc"]["per_seed"], entry["mpc"]["per_seed"], entry["oracle"]["per_seed"], strict=True)
+            cells = [
+                f"seed {a['seed']}{' ' + a['path'] if 'path' in a else ''}: {1e3 * a['rmse']:.2f} / "
+                f"{1e3 * b['rmse']:.2f} / {1e3 * c['rmse']:.2f}, G {_number(a['gap_closed'])}"
+                for a, b, c in rows
+            ]
+            lines.append(f"- level {level}: " + "; ".join(cells))
         lines.append("")
     lines += ["## Figures", ""]
     for name, file in results["figures"].items():

@@ -93,6 +93,7 @@ CONTROLLER_STYLE = {
     "lbmpc": {"label": "LB-MPC", "color": "C0"},
     "mpc": {"label": "nominal MPC", "color": "C1"},
     "feedback": {"label": "feedback (FF + LQR)", "color": "C2"},
+    "oracle": {"label": "oracle MPC (lower bound)", "color": "0.35", "linestyle": "--"},
 }
 
 
@@ -138,10 +139,13 @@ def plot_torques(runs_by_level: dict, path: str | Path) -> Path:
 
 
 def plot_rmse_levels(results: dict, path: str | Path) -> Path:
-    """Paper Fig. 8: tip RMSE against the uncertainty level per controller (seed spread as min-max bars)."""
+    """Paper Fig. 8: tip RMSE against the uncertainty level per controller (seed spread as min-max bars), the oracle
+    as the lower bound, and LB-MPC's mean gap closure G written at each level."""
     path = Path(path)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    for ax, key, title in ((axes[0], "levels", "default trajectory"), (axes[1], "heldout", "held-out trajectory")):
+    tables = [(key, title) for key, title in (("levels", "default trajectory"), ("heldout", "held-out trajectory"),
+                                             ("validation", "validation paths")) if key in results]  # fmt: skip
+    fig, axes = plt.subplots(1, len(tables), figsize=(5.5 * len(tables), 4.2), squeeze=False, constrained_layout=True)
+    for ax, (key, title) in zip(axes[0], tables, strict=True):
         levels = sorted(results[key], key=float)
         x = np.array([float(level) for level in levels])
         for controller, style in CONTROLLER_STYLE.items():
@@ -150,8 +154,19 @@ def plot_rmse_levels(results: dict, path: str | Path) -> Path:
             low = mean - np.array([min(s) for s in seeds])
             high = np.array([max(s) for s in seeds]) - mean
             ax.errorbar(x, mean, yerr=[low, high], marker="o", capsize=3, **style)
+        for level, xi in zip(levels, x, strict=True):
+            g = results[key][level]["gap_closed"]["mean"]
+            lbmpc = 1e3 * results[key][level]["lbmpc"]["rmse"]
+            ax.annotate(
+                "G = n/a" if g is None else f"G = {g:.2f}",
+                (xi, lbmpc),
+                textcoords="offset points",
+                xytext=(6, 6),
+                fontsize=8,
+                color="C0",
+            )
         ax.set(xlabel="uncertainty level", ylabel="tip RMSE [mm]", title=title, yscale="log")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -11,11 +11,11 @@ import pytest
 import torch
 
 import lbmpc
-from lbmpc.closed_loop import MpcPolicy, run_closed_loop
-from lbmpc.feasible_reference import feasible_reference
+from lbmpc.closed_loop import TrackerPolicy, run_closed_loop
 from lbmpc.learning import ResidualLSTM, export, feature_rows, residuals, split_windows, train
 from lbmpc.plant import ActualPlant, paper_excitation, simulate
 from lbmpc.reference import circle_reference
+from lbmpc.tracking import PathTracker
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +56,13 @@ def test_lbmpc_tracks_a_plant_with_three_times_the_joint_inertia_clearly_better(
     nominal = lbmpc.FlexibleArm(nominal_params)
     lstm = trained_lstm(tmp_path, nominal_params, heavy_joints)
     reference = circle_reference()
-    feasible = feasible_reference(nominal, reference)
+    nominal_tracker = PathTracker(nominal, reference)
     rmse = {}
     for name, model in (("mpc", None), ("lbmpc", lstm)):
-        controller = lbmpc.Controller(nominal=nominal, settings=lbmpc.MpcSettings(), residual=model)
+        # Both with the nominal model's reference motion: this test is about the model inside the horizon.
+        tracker = PathTracker(nominal, reference, residual=model, motion=nominal_tracker.motion)
         plant = ActualPlant(heavy_joints, dt=0.01, noise_variance=0.0, seed=0)
-        result = run_closed_loop(MpcPolicy(controller, reference, feasible), plant, reference)
+        result = run_closed_loop(TrackerPolicy(tracker), plant, reference)
         assert not result.diverged and result.failures == 0
         rmse[name] = result.metrics()["rmse"]
     assert rmse["mpc"] > 0.01  # the mismatch matters: nominal MPC is off by more than 10 mm

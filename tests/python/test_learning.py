@@ -195,7 +195,7 @@ def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
     assert (tmp_path / "fig5_residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     metrics = json.loads((tmp_path / "fit_metrics.json").read_text())
     assert metrics["config"]["model"]["hidden"] == 16 and metrics["config"]["plant"]["uncertainty"] == 0.2
-    assert metrics["seed"] == 0 and set(metrics["config"]) == {"plant", "data", "model", "training"}
+    assert metrics["seed"] == 0 and {"plant", "data", "model", "training"} <= set(metrics["config"])
     assert len(metrics["train_loss"]) == len(metrics["test_loss"]) == 2
     nx = lbmpc.FlexibleArm(lbmpc.ArmParams()).nx
     for key in ("rmse", "r2", "rmse_zero_prediction"):

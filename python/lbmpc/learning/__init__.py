@@ -8,8 +8,15 @@
 - ``fitting``: the Fig. 5 job of `lbmpc fit` (its settings: ``lbmpc.config``).
 """
 
-from lbmpc.learning.datasets import ResidualData, feature_rows, make_windows, residuals, split_windows
-from lbmpc.learning.fitting import FitResult, fit, residual_metrics, state_layout
+from lbmpc.learning.datasets import (
+    ResidualData,
+    feature_rows,
+    make_windows,
+    residuals,
+    split_trajectory_windows,
+    split_windows,
+)
+from lbmpc.learning.fitting import FitResult, fit, fit_lstm, residual_metrics, state_layout
 from lbmpc.learning.model_file import FORMAT_NAME, FORMAT_VERSION, REQUIRED_METADATA, export
 from lbmpc.learning.network import ResidualLSTM, predict_raw
 from lbmpc.learning.normalization import Normalization
@@ -26,10 +33,12 @@ __all__ = [
     "export",
     "feature_rows",
     "fit",
+    "fit_lstm",
     "make_windows",
     "predict_raw",
     "residual_metrics",
     "residuals",
+    "split_trajectory_windows",
     "split_windows",
     "state_layout",
     "train",

@@ -16,7 +16,7 @@ from lbmpc._core import FEATURE_SETS, FeatureLayout
 from lbmpc.arguments import finite_array
 from lbmpc.learning.normalization import Normalization
 
-__all__ = ["ResidualData", "feature_rows", "make_windows", "residuals", "split_windows"]
+__all__ = ["ResidualData", "feature_rows", "make_windows", "residuals", "split_trajectory_windows", "split_windows"]
 
 
 def residuals(nominal_arm: Any, x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
@@ -109,3 +109,27 @@ def split_windows(features: np.ndarray, targets: np.ndarray, window: int, train_
     # Row r of `features` is sample k = r + 1; its target is dx_{k+1} = dx at sample r + 2.
     test_index = np.arange(n_train + window - 1, n) + 2
     return ResidualData(train_w, train_y, test_w, test_y, test_index, norm)
+
+
+def split_trajectory_windows(
+    pieces: list[tuple[np.ndarray, np.ndarray]], window: int, train_fraction: float = 0.8
+) -> ResidualData:
+    """``split_windows`` over several trajectories' (features, targets): each is split in time and windowed on its
+    own (no window crosses two trajectories), the parts are stacked, and the normalization uses every training row.
+    ``test_time_index`` counts samples over the trajectories one after the other (trajectory i's sample k is
+    k + the samples of trajectories 0 .. i-1), as the rows of their residuals stacked."""
+    if not pieces:
+        raise ValueError("pieces: expected at least one trajectory's (features, targets)")
+    parts = [split_windows(f, t, window, train_fraction) for f, t in pieces]
+    offsets = np.cumsum([0] + [f.shape[0] + 1 for f, _ in pieces[:-1]])  # dx rows per trajectory: features + 1
+    n_train = [round(train_fraction * f.shape[0]) for f, _ in pieces]
+    train_rows = np.vstack([f[:n] for (f, _), n in zip(pieces, n_train, strict=True)])
+    train_targets = np.vstack([t[:n] for (_, t), n in zip(pieces, n_train, strict=True)])
+    return ResidualData(
+        train_windows=np.concatenate([p.train_windows for p in parts]),
+        train_targets=np.concatenate([p.train_targets for p in parts]),
+        test_windows=np.concatenate([p.test_windows for p in parts]),
+        test_targets=np.concatenate([p.test_targets for p in parts]),
+        test_time_index=np.concatenate([p.test_time_index + o for p, o in zip(parts, offsets, strict=True)]),
+        norm=Normalization.from_data(train_rows, train_targets),
+    )

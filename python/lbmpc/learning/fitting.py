@@ -12,12 +12,12 @@ import numpy as np
 import torch
 
 from lbmpc.config import FIT_TABLES, Config
-from lbmpc.learning.datasets import feature_rows, residuals, split_windows
+from lbmpc.learning.datasets import feature_rows, residuals, split_trajectory_windows
 from lbmpc.learning.model_file import export
 from lbmpc.learning.network import ResidualLSTM, predict_raw
 from lbmpc.learning.training import train
 
-__all__ = ["FitResult", "fit", "residual_metrics", "state_layout"]
+__all__ = ["FitResult", "fit", "fit_lstm", "residual_metrics", "state_layout"]
 
 
 @dataclass(frozen=True)
@@ -53,12 +53,31 @@ def residual_metrics(actual: np.ndarray, predicted: np.ndarray) -> dict[str, lis
 
 
 def fit(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> FitResult:
-    """The paper's Fig. 5 job on the [plant], [data], [model] and [training] tables of `config`.
+    """The paper's Fig. 5 job on the [plant], [data], [model] and [training] tables of `config`: the paper's
+    excitation on the actual plant, then ``fit_lstm`` on that one trajectory.
 
     Writes out_dir/model.safetensors, out_dir/fit_metrics.json and out_dir/fig5_residuals.png.
     """
-    from lbmpc import ArmParams, FlexibleArm
+    from lbmpc import ArmParams
     from lbmpc.plant import ActualPlant, paper_excitation, simulate
+
+    plant_c, data_c = config.plant, config.data
+    seed, dt = config.training.seed, data_c.dt
+    actual_params = ArmParams(n_modes=plant_c.n_modes).perturbed(plant_c.uncertainty, seed)
+    plant = ActualPlant(actual_params, dt=dt, noise_variance=plant_c.noise_variance, seed=seed,
+                        substeps=plant_c.substeps)  # fmt: skip
+    excitation = paper_excitation(round(data_c.duration / dt), dt, data_c.amplitude, data_c.omega)
+    sim = simulate(plant, np.zeros(plant.nx), excitation, progress=progress)
+    return fit_lstm(config, [(sim.x, sim.u)], actual_params, out_dir, progress)
+
+
+def fit_lstm(
+    config: Config, trajectories: list, actual_params, out_dir: str | os.PathLike, progress: bool = True
+) -> FitResult:
+    """Train the residual LSTM of [model] with [training] on measured trajectories (x (n+1, nx), u (n, 2)) of the
+    plant with ``actual_params`` (used only to report the fit against the noise-free residual), with the feature set,
+    window and train fraction of [data]; export it and write its metrics and the residual figure into out_dir."""
+    from lbmpc import ArmParams, FlexibleArm
     from lbmpc.plots import plot_residual_fit
 
     start = time.perf_counter()
@@ -67,31 +86,28 @@ def fit(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> Fi
     plant_c, data_c, model_c, training_c = config.plant, config.data, config.model, config.training
     seed, dt = training_c.seed, data_c.dt
     nominal_params = ArmParams(n_modes=plant_c.n_modes)
-    actual_params = nominal_params.perturbed(plant_c.uncertainty, seed)
-    plant = ActualPlant(actual_params, dt=dt, noise_variance=plant_c.noise_variance, seed=seed,
-                        substeps=plant_c.substeps)  # fmt: skip
-    n = round(data_c.duration / dt)
-    excitation = paper_excitation(n, dt, data_c.amplitude, data_c.omega)
-    sim = simulate(plant, np.zeros(plant.nx), excitation, progress=progress)
-    dx = residuals(FlexibleArm(nominal_params), sim.x, sim.u, dt, plant_c.substeps)
-    # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the torque noise.
-    noise_free = dx - residuals(plant.arm, sim.x, sim.u, dt, plant_c.substeps)
-    features, targets = feature_rows(data_c.feature_set, sim.x, sim.u, dx)
-    data = split_windows(features, targets, data_c.window, data_c.train_fraction)
+    nominal, actual = FlexibleArm(nominal_params), FlexibleArm(actual_params)
+    pieces, noise_free = [], []
+    for x, u in trajectories:
+        dx = residuals(nominal, x, u, dt, plant_c.substeps)
+        # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the noise.
+        noise_free.append(dx - residuals(actual, x, u, dt, plant_c.substeps))
+        pieces.append(feature_rows(data_c.feature_set, x, u, dx))
+    data = split_trajectory_windows(pieces, data_c.window, data_c.train_fraction)
+    nx, n_in = actual.nx, pieces[0][0].shape[1]
 
     threads = torch.get_num_threads()
     if training_c.threads:
         torch.set_num_threads(training_c.threads)
     torch.manual_seed(seed)
-    model = ResidualLSTM(features.shape[1], targets.shape[1], hidden=model_c.hidden, layers=model_c.layers,
-                         dropout=model_c.dropout)  # fmt: skip
+    model = ResidualLSTM(n_in, nx, hidden=model_c.hidden, layers=model_c.layers, dropout=model_c.dropout)
     try:
         history = train(model, data, lr=training_c.lr, epochs=training_c.epochs, batch_size=training_c.batch_size,
                         seed=seed, device=training_c.device, progress=progress)  # fmt: skip
     finally:
         torch.set_num_threads(threads)
     predicted = predict_raw(model, data.norm, data.test_windows)
-    test_noise_free = noise_free[data.test_time_index - 1]  # row j of dx is dx_{j+1}
+    test_noise_free = np.vstack(noise_free)[data.test_time_index - 1]  # row j of dx is dx_{j+1}
     layout = state_layout(plant_c.n_modes)
     fit_config = {table: config.as_dict()[table] for table in FIT_TABLES}
     metrics = {
@@ -100,6 +116,7 @@ def fit(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> Fi
         "nominal_fingerprint": nominal_params.fingerprint(),
         "actual_fingerprint": actual_params.fingerprint(),
         "state_layout": layout,
+        "n_trajectories": len(pieces),
         "n_train_windows": int(data.train_windows.shape[0]),
         "n_test_windows": int(data.test_windows.shape[0]),
         **history,
@@ -113,7 +130,7 @@ def fit(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> Fi
         {
             "feature_set": data_c.feature_set,
             "window": data_c.window,
-            "nx": plant.nx,
+            "nx": nx,
             "dt": dt,
             "nominal_fingerprint": nominal_params.fingerprint(),
             "actual_fingerprint": actual_params.fingerprint(),

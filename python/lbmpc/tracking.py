@@ -1,0 +1,114 @@
+"""Track a tip path with the MPC: the one obvious way to use lbmpc on a task.
+
+``PathTracker(arm, tip_path, settings, residual=model)`` computes, once, the reference motion of the controller's
+own prediction model along the path (``feasible_reference`` of ``arm`` plus the learned residual: a motion the model
+can follow within the input bounds, which bends the flexible link ahead of time), builds the ``Controller`` with
+the same model, and then at every sample gives the controller its tip targets and that motion over the horizon:
+
+    tracker = lbmpc.PathTracker(nominal, circle_reference(), lbmpc.MpcSettings(), residual=lstm)
+    tracker.reset(x0)
+    for k in range(tracker.steps):
+        x = plant.step(x, tracker.step(x))
+
+``Controller.step(x, tip_targets)`` alone (no motion) uses the rigid inverse kinematics of the targets as state
+reference, which is not a motion of this arm and tracks the default circle with about 56 mm RMSE even on the exact
+plant; ``reference="rigid"`` keeps that behaviour for comparisons.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lbmpc._core import Controller, FlexibleArm, MpcSettings
+from lbmpc.feasible_reference import FeasibleReference, feasible_reference
+from lbmpc.reference import horizon_window
+
+__all__ = ["REST_AFTER_PATH", "PathTracker"]
+
+# Seconds of the path's last point added after its end for the reference motion, so that the motion's own end (brought
+# to rest) does not shape the part a run uses, and the horizon past the last sample has targets.
+REST_AFTER_PATH = 2.0
+
+
+class PathTracker:
+    """The MPC and its reference motion for one tip path.
+
+    Args:
+        arm: the prediction model's physics (``lbmpc.FlexibleArm``: the nominal model, or one with fitted parameters).
+        tip_path: (n, 2) tip positions [m] at t = k dt, k = 0 .. n-1 (row 0: where the run starts).
+        settings: ``lbmpc.MpcSettings`` (horizon, dt, bounds, weights); default ``MpcSettings()``.
+        residual: None, an ``lbmpc.Lstm`` or a residual model written in Python (see ``lbmpc.Controller``).
+        reference: "model" (the reference motion of arm + residual) or "rigid" (tip targets only).
+        motion: a reference motion computed before (``FeasibleReference`` of the same path with its rest, e.g.
+            ``other_tracker.motion``) to use instead of the model's own: to give several controllers one reference.
+        x0, u_prev: the state (nx) and previous input (2) the motion starts from (default: rest, zero).
+    The tracker runs ``steps = n - 1`` samples; ``motion`` is the ``FeasibleReference`` (None for "rigid"), whose
+    ``max_tip_error`` says how closely the model can follow the path within the bounds.
+    """
+
+    def __init__(
+        self,
+        arm: FlexibleArm,
+        tip_path: np.ndarray,
+        settings: MpcSettings | None = None,
+        *,
+        residual=None,
+        reference: str = "model",
+        motion: FeasibleReference | None = None,
+        x0: np.ndarray | None = None,
+        u_prev: np.ndarray | None = None,
+    ) -> None:
+        if not isinstance(arm, FlexibleArm):
+            raise ValueError(f"arm: expected an lbmpc.FlexibleArm, got {type(arm).__name__}")
+        path = np.asarray(tip_path, dtype=float)
+        if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2 or not np.all(np.isfinite(path)):
+            raise ValueError(f"tip_path: expected a finite (n, 2) array with n >= 2, got shape {path.shape}")
+        if reference not in ("model", "rigid"):
+            raise ValueError(f"reference: expected 'model' or 'rigid', got {reference!r}")
+        self.settings = settings if settings is not None else MpcSettings()
+        self.arm = arm
+        self.residual = residual
+        self.x0 = np.zeros(arm.nx) if x0 is None else np.asarray(x0, dtype=float)
+        self.u_prev = np.zeros(2) if u_prev is None else np.asarray(u_prev, dtype=float)
+        rest = self.settings.horizon + round(REST_AFTER_PATH / self.settings.dt)
+        self.targets = np.vstack([path, np.repeat(path[-1:], rest, axis=0)])
+        self.steps = len(path) - 1
+        self.motion: FeasibleReference | None = motion
+        if motion is not None and (reference != "model" or len(motion.states) != len(self.targets)):
+            raise ValueError(
+                f"motion: expected a motion of {len(self.targets)} samples (the path and its rest) with reference "
+                f"'model', got {len(motion.states)} samples with reference {reference!r}"
+            )
+        if reference == "model" and motion is None:
+            s = self.settings
+            extra = {} if residual is None else {"residual": residual}
+            self.motion = feasible_reference(
+                arm, self.targets, s.dt, substeps=s.substeps, x0=self.x0, u_prev=self.u_prev, u_max=s.u_max,
+                du_max=s.du_max, **extra,
+            )  # fmt: skip
+        self.controller = Controller(nominal=arm, settings=self.settings, residual=residual)
+        self.k = 0
+
+    def reset(self, x0: np.ndarray | None = None, u_prev: np.ndarray | None = None) -> None:
+        """Start a run at sample 0 from x0 (default: the motion's start) with the previous input u_prev."""
+        self.controller.reset(self.x0 if x0 is None else x0, self.u_prev if u_prev is None else u_prev)
+        self.k = 0
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """The input (2,) [N m] at the current sample for the measured state x; advances the sample."""
+        if self.k >= len(self.targets) - 1:
+            raise ValueError(f"step: the path has {self.steps} steps (and its rest); {self.k} were taken")
+        horizon = self.settings.horizon
+        tips = horizon_window(self.targets, self.k, horizon)
+        if self.motion is None:
+            u = np.array(self.controller.step(x, tips))
+        else:
+            states, inputs = self.motion.window(self.k, horizon)
+            u = np.array(self.controller.step(x, tips, states, inputs))
+        self.k += 1
+        return u
+
+    @property
+    def info(self) -> dict:
+        """The controller's info of the last step (status, times, planned inputs, ...)."""
+        return self.controller.info
