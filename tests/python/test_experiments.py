@@ -81,3 +81,26 @@ def test_unknown_option_exits_2():
     with pytest.raises(SystemExit) as exit_info:
         cli_main(["reproduce", "--no-such-option"])
     assert exit_info.value.code == 2
+
+
+def test_on_the_nominal_plant_the_oracle_is_nominal_mpc(tmp_path):
+    """Level 0: the actual plant is the nominal model, so the oracle (its model and its reference motion) is the
+    nominal MPC itself: the same inputs and the same RMSE, bit for bit; its gap to close is zero."""
+    from lbmpc.experiments import run_level_seed
+
+    config = tiny_config().with_values({"experiment": {"levels": (0.0,)}})
+    outcome = run_level_seed(config, 0.0, 0, tmp_path, progress=False)
+    for runs in outcome["runs"].values():
+        np.testing.assert_array_equal(runs["oracle"].u, runs["mpc"].u)
+        assert runs["oracle"].metrics()["rmse"] == runs["mpc"].metrics()["rmse"]
+    results = reproduce(config, tmp_path / "r", progress=False)
+    assert results["levels"]["0"]["gap_closed"]["mean"] is None  # nothing to close
+
+
+def test_gap_closure_is_one_for_the_oracle_and_zero_for_nominal_mpc():
+    from lbmpc.experiments import gap_closed
+
+    assert gap_closed(0.2e-3, 4.0e-3, 0.2e-3) == 1.0
+    assert gap_closed(4.0e-3, 4.0e-3, 0.2e-3) == 0.0
+    assert gap_closed(5.9e-3, 4.0e-3, 0.2e-3) == pytest.approx(-0.5)
+    assert gap_closed(1e-3, 1e-3, 1e-3 - 1e-7) is None

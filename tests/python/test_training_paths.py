@@ -60,3 +60,20 @@ def test_bad_arguments_name_themselves():
     with pytest.raises(ValueError, match="only 0 of 1 paths"):
         training_paths(1, 0, ARM, settings=TrainingPathSettings(peak_torque_min=90.0, peak_torque_max=99.0),
                        max_draws=20)  # fmt: skip
+
+
+def test_closed_loop_training_data_never_contain_the_evaluation_paths():
+    """The tips of the measured training trajectories (the MPC tracking a training path on the noisy perturbed
+    plant) stay away from the evaluation paths too, not only the paths they were asked to follow."""
+    from lbmpc.data_sources import closed_loop_data
+    from lbmpc.experiments import load_config
+    from lbmpc.training_paths import hausdorff_distance
+
+    config = load_config(None, quick=True).with_values({"data": {"source": "closed_loop", "training_paths": 1}})
+    data = closed_loop_data(config, lbmpc.ArmParams().perturbed(0.2, 0), seed=0, round_index=0)
+    assert len(data) == 1
+    x, u = data[0]
+    assert x.shape == (u.shape[0] + 1, 8) and np.all(np.isfinite(x))
+    tips = np.array([ARM.tip_position(xk) for xk in x])
+    for name, other in EVALUATION.items():
+        assert hausdorff_distance(tips, other) > 0.02, name
