@@ -51,7 +51,6 @@ add_library(lbmpc_core STATIC
   cpp/src/cantilever_modes.cpp
   cpp/src/safetensors.cpp
   cpp/src/lstm.cpp
-  cpp/src/cache_warmer.cpp
   cpp/src/condenser.cpp
   cpp/src/osqp_qp.cpp
   cpp/src/inverse_kinematics.cpp

@@ -17,6 +17,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -26,16 +27,50 @@
 
 namespace {
 
-Eigen::MatrixXd default_circle(int samples, double dt) {
-  const double duration = 20.0, radius = 0.2, pi = 3.141592653589793;
-  Eigen::MatrixXd ref(samples, 2);
-  for (int k = 0; k < samples; ++k) {
-    const double tau = std::min(1.0, k * dt / duration);
-    const double angle = 2.0 * pi * tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-    ref(k, 0) = 2.0 - radius + radius * std::cos(angle);
-    ref(k, 1) = radius * std::sin(angle);
+/// The bench's task: per sample k = 0 .. N the tip target, the feasible state and input (bench/make_circle_reference.py).
+struct Task {
+  Eigen::MatrixXd tips, states, inputs;  // (N+1) x 2, (N+1) x nx, (N+1) x 2
+};
+
+Task load_task(const std::string& path, int nx) {
+  std::FILE* file = std::fopen(path.c_str(), "r");
+  if (!file) throw std::runtime_error("cannot open " + path + " (make bench writes it with bench/make_circle_reference.py)");
+  std::vector<double> values;
+  char line[8192];
+  int rows = 0;
+  const int cols = 2 + nx + 2;
+  bool header = true;
+  while (std::fgets(line, sizeof line, file)) {
+    if (header) {
+      header = false;
+      continue;
+    }
+    char* cursor = line;
+    for (int c = 0; c < cols; ++c) {
+      char* end = nullptr;
+      values.push_back(std::strtod(cursor, &end));
+      if (end == cursor) {
+        std::fclose(file);
+        throw std::runtime_error(path + ": row " + std::to_string(rows + 1) + " has fewer than " + std::to_string(cols) +
+                                 " numbers");
+      }
+      cursor = end + (*end == ',' ? 1 : 0);
+    }
+    ++rows;
   }
-  return ref;
+  std::fclose(file);
+  if (rows < 2) throw std::runtime_error(path + ": expected at least 2 samples");
+  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> table(values.data(), rows,
+                                                                                                        cols);
+  return {table.leftCols(2), table.middleCols(2, nx), table.rightCols(2)};
+}
+
+/// `m` with its last row repeated up to `rows` rows (the reference past its end).
+Eigen::MatrixXd padded(const Eigen::MatrixXd& m, int rows) {
+  Eigen::MatrixXd out(std::max<int>(rows, static_cast<int>(m.rows())), m.cols());
+  out.topRows(m.rows()) = m;
+  for (Eigen::Index r = m.rows(); r < out.rows(); ++r) out.row(r) = m.row(m.rows() - 1);
+  return out;
 }
 
 volatile float flush_sink = 0.0f;
@@ -66,23 +101,29 @@ float stream_through(const std::vector<float>& buffer) {
 /// A controller tracking the default circle on the nominal arm (its own plant state), one timed step at a time.
 class ClosedLoop {
  public:
-  ClosedLoop(lbmpc::Controller& controller, int samples)
+  ClosedLoop(lbmpc::Controller& controller, const Task& task, int samples)
       : controller_(controller),
         arm_(controller.nominal()),
         horizon_(controller.settings().horizon),
-        circle_(default_circle(samples + horizon_ + 1, controller.settings().dt)),
+        circle_(padded(task.tips, samples + horizon_ + 1)),
+        states_(padded(task.states, samples + horizon_ + 1)),
+        inputs_(padded(task.inputs, samples + horizon_ + 1)),
         plant_ws_(arm_),
         x_(Eigen::VectorXd::Zero(arm_.nx())),
         x_next_(x_),
-        window_(horizon_, 2) {
+        window_(horizon_, 2),
+        state_window_(horizon_, arm_.nx()),
+        input_window_(horizon_, 2) {
     controller_.reset(x_, Eigen::Vector2d::Zero());
   }
   /// One step (streaming `flush` through the cache first, untimed, if given); appends its times to `r`.
   void step(RunResult& r, const std::vector<float>* flush = nullptr) {
     window_ = circle_.middleRows(k_ + 1, horizon_);
+    state_window_ = states_.middleRows(k_ + 1, horizon_);
+    input_window_ = inputs_.middleRows(k_, horizon_);
     if (flush) flush_sink = stream_through(*flush);
     const auto start = std::chrono::steady_clock::now();
-    const Eigen::Vector2d u = controller_.step(x_, window_);
+    const Eigen::Vector2d u = controller_.step(x_, window_, state_window_, input_window_);
     const double elapsed = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
     const lbmpc::StepInfo& info = controller_.info();
     r.total.push_back(elapsed);
@@ -105,19 +146,19 @@ class ClosedLoop {
   lbmpc::Controller& controller_;
   const lbmpc::FlexibleArm& arm_;
   int horizon_;
-  Eigen::MatrixXd circle_;
+  Eigen::MatrixXd circle_, states_, inputs_;
   lbmpc::ArmWorkspace plant_ws_;
   Eigen::VectorXd x_, x_next_;
   Eigen::Vector2d tip_;
-  Eigen::MatrixXd window_;
+  Eigen::MatrixXd window_, state_window_, input_window_;
   int k_ = 0;
   double squared_error_ = 0.0;
 };
 
 /// Closed loop of `steps` samples; if `flush` is given it is streamed through the cache before every step,
 /// outside the timed region.
-RunResult run(lbmpc::Controller& controller, int steps, const std::vector<float>* flush = nullptr) {
-  ClosedLoop loop(controller, steps);
+RunResult run(lbmpc::Controller& controller, const Task& task, int steps, const std::vector<float>* flush = nullptr) {
+  ClosedLoop loop(controller, task, steps);
   RunResult r;
   for (int k = 0; k < steps; ++k) loop.step(r, flush);
   return r;
@@ -167,43 +208,39 @@ double rest_p50(const RunResult& r) {
 
 /// The non-LSTM part ("rest" = total - LSTM) of LB-MPC against nominal MPC, measured in one run: the controllers
 /// take turns in blocks (12 steps of each nominal variant, of which the first 2 only refill the caches the LB-MPC
-/// blocks evicted and are not counted; 3 steps of each LB-MPC variant), so drifts in the machine's speed hit all
-/// of them alike. Variants: nominal MPC, nominal MPC with `flush` streamed through the cache before each step,
-/// LB-MPC with `lstm`, and LB-MPC without prefetching its working set after the LSTM. Prints a JSON object.
-void compare_rest(const lbmpc::FlexibleArm& arm, const lbmpc::Lstm& lstm, int horizon, int rounds,
+/// blocks evicted and are not counted; 3 steps of LB-MPC), so drifts in the machine's speed hit all of them alike.
+/// Variants: nominal MPC, nominal MPC with `flush` streamed through the cache before each step, LB-MPC with `lstm`.
+/// Prints a JSON object.
+void compare_rest(const lbmpc::FlexibleArm& arm, const Task& task, const lbmpc::Lstm& lstm, int horizon, int rounds,
                   const std::vector<float>& flush) {
   constexpr int kNominalBlock = 12, kRefillSteps = 2, kLstmBlock = 3;
   lbmpc::MpcSettings settings;
   settings.horizon = horizon;
   settings.allow_fingerprint_mismatch = true;
-  lbmpc::MpcSettings no_prefetch = settings;
-  no_prefetch.prefetch_working_set = false;
-  lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm),
-      lbmpc_no_prefetch(arm, no_prefetch, lstm);
-  ClosedLoop nominal_loop(nominal, rounds * kNominalBlock), flushed_loop(flushed, rounds * kNominalBlock),
-      lbmpc_loop(lbmpc, rounds * kLstmBlock), no_prefetch_loop(lbmpc_no_prefetch, rounds * kLstmBlock);
-  RunResult nominal_r, flushed_r, lbmpc_r, no_prefetch_r, refill;
+  lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm);
+  ClosedLoop nominal_loop(nominal, task, rounds * kNominalBlock), flushed_loop(flushed, task, rounds * kNominalBlock),
+      lbmpc_loop(lbmpc, task, rounds * kLstmBlock);
+  RunResult nominal_r, flushed_r, lbmpc_r, refill;
   for (int round = 0; round < rounds; ++round) {
     for (int k = 0; k < kNominalBlock; ++k) nominal_loop.step(k < kRefillSteps ? refill : nominal_r);
     for (int k = 0; k < kNominalBlock; ++k) flushed_loop.step(flushed_r, &flush);
     for (int k = 0; k < kLstmBlock; ++k) lbmpc_loop.step(lbmpc_r);
-    for (int k = 0; k < kLstmBlock; ++k) no_prefetch_loop.step(no_prefetch_r);
   }
   const double nominal_us = percentiles(nominal_r.total).p50, flushed_us = percentiles(flushed_r.total).p50;
-  const double rest_us = rest_p50(lbmpc_r), no_prefetch_us = rest_p50(no_prefetch_r);
+  const double rest_us = rest_p50(lbmpc_r);
   std::printf("  \"rest_comparison\": {\"horizon\": %d, \"rounds\": %d, \"lstm_hidden\": %d,\n", horizon, rounds,
               lstm.hidden());
   std::printf("    \"nominal_total_p50_us\": %.1f, \"nominal_l2_flushed_total_p50_us\": %.1f,\n", nominal_us, flushed_us);
-  std::printf("    \"lbmpc_rest_p50_us\": %.1f, \"lbmpc_no_prefetch_rest_p50_us\": %.1f, \"lbmpc_lstm_p50_us\": %.1f,\n",
-              rest_us, no_prefetch_us, percentiles(lbmpc_r.lstm).p50);
+  std::printf("    \"lbmpc_rest_p50_us\": %.1f, \"lbmpc_lstm_p50_us\": %.1f,\n", rest_us,
+              percentiles(lbmpc_r.lstm).p50);
   std::printf("    \"rest_over_nominal\": %.3f, \"rest_over_nominal_l2_flushed\": %.3f, "
-              "\"no_prefetch_rest_over_nominal\": %.3f, \"nominal_l2_flushed_over_nominal\": %.3f}\n",
-              rest_us / nominal_us, rest_us / flushed_us, no_prefetch_us / nominal_us, flushed_us / nominal_us);
+              "\"nominal_l2_flushed_over_nominal\": %.3f}\n",
+              rest_us / nominal_us, rest_us / flushed_us, flushed_us / nominal_us);
 }
 
 int main(int argc, char** argv) {
   int steps = 2000;
-  std::string model_path, only;
+  std::string model_path, only, reference_path = "build/release/bench/circle_reference.csv";
   std::vector<int> horizons{10, 20, 50};
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -211,7 +248,7 @@ int main(int argc, char** argv) {
       std::printf("usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]\n");
       return 0;
     }
-    if (arg == "--model" || arg == "--horizon" || arg == "--only") {
+    if (arg == "--model" || arg == "--horizon" || arg == "--only" || arg == "--reference") {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "step_latency: %s needs a value\n", arg.c_str());
         return 2;
@@ -219,6 +256,7 @@ int main(int argc, char** argv) {
       const std::string value = argv[++i];
       if (arg == "--model") model_path = value;
       if (arg == "--only") only = value;
+      if (arg == "--reference") reference_path = value;
       if (arg == "--horizon") {
         const int horizon = std::atoi(value.c_str());
         if (horizon < 1) {
@@ -236,6 +274,13 @@ int main(int argc, char** argv) {
     }
   }
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  Task task;
+  try {
+    task = load_task(reference_path, arm.nx());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "step_latency: %s\n", e.what());
+    return 2;
+  }
   struct Variant {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
@@ -289,8 +334,8 @@ int main(int argc, char** argv) {
       auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
                                          : std::make_unique<lbmpc::Controller>(arm, settings);
       const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;
-      run(*controller, 20, flush);  // warm-up (caches, branch predictors)
-      const RunResult r = run(*controller, steps, flush);
+      run(*controller, task, 20, flush);  // warm-up (caches, branch predictors)
+      const RunResult r = run(*controller, task, steps, flush);
       print_result(variants[v].name, horizons[h], r, window_us, v + 1 == variants.size() && h + 1 == horizons.size());
       std::fflush(stdout);
     }
@@ -303,7 +348,7 @@ int main(int argc, char** argv) {
   if (largest) {
     const int horizon = std::find(horizons.begin(), horizons.end(), 20) != horizons.end() ? 20 : horizons.front();
     std::printf("  ],\n");
-    compare_rest(arm, *largest, horizon, std::clamp(steps / 25, 10, 40), flush_buffer);
+    compare_rest(arm, task, *largest, horizon, std::clamp(steps / 25, 10, 40), flush_buffer);
     std::printf("}\n");
   } else {
     std::printf("  ]\n}\n");

@@ -81,8 +81,6 @@ void bind_controller(py::module_& m) {
       .def_readwrite("sqp_iterations", &MpcSettings::sqp_iterations, "linearize-condense-solve passes per step, >= 1")
       .def_readwrite("allow_fingerprint_mismatch", &MpcSettings::allow_fingerprint_mismatch,
                      "accept an Lstm trained for other nominal parameters")
-      .def_readwrite("prefetch_working_set", &MpcSettings::prefetch_working_set,
-                     "after a residual model with the paper features ran, prefetch the controller's data into L2")
       .def("validate", &MpcSettings::validate, "ValueError naming the first bad field.");
   def_joint_pair(settings, "u_max", &MpcSettings::u_max, "|u| bound per joint [N m], > 0");
   def_joint_pair(settings, "du_max", &MpcSettings::du_max, "|du| bound per joint per sample [N m], > 0");

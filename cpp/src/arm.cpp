@@ -6,85 +6,13 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
-#include <unsupported/Eigen/AutoDiff>
+#include <type_traits>
 
 #include "lbmpc/rk4.hpp"
 
 namespace lbmpc {
 
 namespace {
-
-constexpr int kMaxQ = FlexibleArm::kMaxPositions;
-constexpr int kMaxX = FlexibleArm::kMaxStates;
-
-using Derivatives = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxX, 1>;
-using Dual = Eigen::AutoDiffScalar<Derivatives>;  // forward mode, derivatives with respect to x = [q, qd]
-
-// A constant with the derivative size of `like`: forward-mode operands must agree in size.
-inline double constant_like(double value, double /*like*/) { return value; }
-inline Dual constant_like(double value, const Dual& like) {
-  return Dual(value, Derivatives::Zero(like.derivatives().size()));
-}
-
-// M(q) from the kinetic energy (docs/model.md). Only theta2 and the modal coordinates enter.
-template <class Scalar, class Positions, class Mass>
-void assemble_mass_matrix(const ArmParams& p, const BeamModalIntegrals& beam, const Positions& q, Mass& M) {
-  using std::cos;
-  using std::sin;
-  const int m = p.n_modes;
-  const Scalar c = cos(q[1]), s = sin(q[1]);
-  Scalar a_d = constant_like(0.0, q[0]);
-  Scalar d_Mphi_d = a_d;
-  for (int i = 0; i < m; ++i) {
-    a_d += beam.mass_shape[i] * q[2 + i];
-    for (int j = 0; j < m; ++j) d_Mphi_d += beam.modal_mass(i, j) * q[2 + i] * q[2 + j];
-  }
-  const double link1_rotation = p.J_L1 + (p.M_j + beam.mass) * p.L1 * p.L1;
-  const Scalar link1_link2 = p.L1 * (beam.first_moment * c - s * a_d);
-  const Scalar link2_rotation = p.I_h + p.I_j + beam.second_moment + d_Mphi_d;
-  M(0, 0) = link1_rotation + 2.0 * link1_link2 + link2_rotation;
-  M(0, 1) = link1_link2 + link2_rotation;
-  M(1, 0) = M(0, 1);
-  M(1, 1) = link2_rotation;
-  for (int i = 0; i < m; ++i) {
-    M(0, 2 + i) = p.L1 * beam.mass_shape[i] * c + beam.moment_shape[i];
-    M(2 + i, 0) = M(0, 2 + i);
-    M(1, 2 + i) = constant_like(beam.moment_shape[i], q[0]);
-    M(2 + i, 1) = M(1, 2 + i);
-    for (int j = 0; j < m; ++j) M(2 + i, 2 + j) = constant_like(beam.modal_mass(i, j), q[0]);
-  }
-}
-
-// h = Mdot qd - 1/2 d/dq (qd' M qd), written out with dM/dtheta2 and dM/ddelta_j (docs/model.md).
-template <class Scalar, class Positions, class Velocities, class Bias>
-void assemble_bias(const ArmParams& p, const BeamModalIntegrals& beam, const Positions& q, const Velocities& qd,
-                   Bias& h) {
-  using std::cos;
-  using std::sin;
-  const int m = p.n_modes;
-  const Scalar c = cos(q[1]), s = sin(q[1]);
-  const Scalar w1 = qd[0];
-  const Scalar w2 = qd[1];
-  const Scalar w_link2 = w1 + w2;  // absolute angular velocity of link 2
-  Scalar a_d = constant_like(0.0, q[0]);
-  Scalar a_dd = a_d;
-  Scalar P_dd = a_d;
-  for (int i = 0; i < m; ++i) {
-    a_d += beam.mass_shape[i] * q[2 + i];
-    a_dd += beam.mass_shape[i] * qd[2 + i];
-  }
-  const Scalar dcoupling_dtheta2 = -p.L1 * (beam.first_moment * s + c * a_d);  // d M(0,1) / d theta2
-  const Scalar E = -p.L1 * s * a_dd;
-  for (int j = 0; j < m; ++j) {
-    Scalar P_j = constant_like(0.0, q[0]);  // (Mphi d)_j
-    for (int k = 0; k < m; ++k) P_j += beam.modal_mass(j, k) * q[2 + k];
-    P_dd += P_j * qd[2 + j];
-    h[2 + j] = p.L1 * beam.mass_shape[j] * s * w1 * w1 - P_j * w_link2 * w_link2;
-  }
-  const Scalar F = 2.0 * P_dd;
-  h[0] = dcoupling_dtheta2 * w2 * (2.0 * w1 + w2) + (2.0 * E + F) * w_link2;
-  h[1] = -dcoupling_dtheta2 * w1 * w1 + F * w_link2;
-}
 
 void require_size(const Eigen::Ref<const Eigen::VectorXd>& v, const char* name, Eigen::Index n) {
   if (v.size() != n) {
@@ -110,54 +38,233 @@ void require_step(double dt, int substeps) {
   if (substeps < 1) throw std::invalid_argument("substeps: expected an integer >= 1, got " + std::to_string(substeps));
 }
 
-}  // namespace
-
-struct ArmWorkspace::Buffers {
-  using PositionVector = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxQ, 1>;
-  using PositionMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxQ, kMaxQ>;
-  using RowsByState = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxQ, kMaxX>;
-
-  Rk4Scratch<kMaxX, 2> rk4;
-  PositionMatrix mass;
-  Eigen::LLT<PositionMatrix> mass_factor;
-  PositionVector bias, force, acceleration;
-  Eigen::Matrix<Dual, Eigen::Dynamic, 1, 0, kMaxQ, 1> q_dual, qd_dual, bias_dual;
-  Eigen::Matrix<Dual, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxQ, kMaxQ> mass_dual;
-  RowsByState acceleration_x;   // d qdd / d x
-  PositionMatrix input_gain;    // M^-1 (first two columns used: d qdd / d u)
-
-  explicit Buffers(const FlexibleArm& arm) : mass_factor(arm.nq()) {
-    const int nq = arm.nq();
-    rk4.resize(arm.nx(), arm.nu());
-    mass.setZero(nq, nq);
-    bias.setZero(nq);
-    force.setZero(nq);
-    acceleration.setZero(nq);
-    q_dual.resize(nq);
-    qd_dual.resize(nq);
-    bias_dual.resize(nq);
-    mass_dual.resize(nq, nq);
-    for (int i = 0; i < nq; ++i) {
-      q_dual[i] = Dual(0.0, arm.nx(), i);
-      qd_dual[i] = Dual(0.0, arm.nx(), nq + i);
-    }
-    acceleration_x.setZero(nq, arm.nx());
-    input_gain.setZero(nq, nq);
+/// f(std::integral_constant<int, nq>) for nq = 2 + n_modes (n_modes 1..kMaxModes, validated by ArmParams).
+template <class F>
+decltype(auto) with_positions(int n_modes, F&& f) {
+  switch (n_modes) {
+    case 1:
+      return f(std::integral_constant<int, 3>{});
+    case 2:
+      return f(std::integral_constant<int, 4>{});
+    case 3:
+      return f(std::integral_constant<int, 5>{});
+    default:
+      return f(std::integral_constant<int, 6>{});
   }
+}
+
+/// Cholesky factor of a small SPD matrix with compile-time loops (Eigen's LLT solves with a matrix right-hand side
+/// go through its runtime-sized triangular kernels, several times slower at these sizes).
+template <int N>
+class SmallCholesky {
+ public:
+  explicit SmallCholesky(const Eigen::Matrix<double, N, N>& M) {
+    for (int j = 0; j < N; ++j) {
+      double d = M(j, j);
+      for (int k = 0; k < j; ++k) d -= L_(j, k) * L_(j, k);
+      inverse_diagonal_[j] = 1.0 / std::sqrt(d);
+      for (int i = j + 1; i < N; ++i) {
+        double v = M(i, j);
+        for (int k = 0; k < j; ++k) v -= L_(i, k) * L_(j, k);
+        L_(i, j) = v * inverse_diagonal_[j];
+      }
+    }
+  }
+  /// B <- M^-1 B, B with N rows.
+  template <class Derived>
+  void solve_in_place(Eigen::MatrixBase<Derived>& B) const {
+    for (int i = 0; i < N; ++i) {  // L y = B
+      for (int k = 0; k < i; ++k) B.row(i) -= L_(i, k) * B.row(k);
+      B.row(i) *= inverse_diagonal_[i];
+    }
+    for (int i = N - 1; i >= 0; --i) {  // L' x = y
+      for (int k = i + 1; k < N; ++k) B.row(i) -= L_(k, i) * B.row(k);
+      B.row(i) *= inverse_diagonal_[i];
+    }
+  }
+
+ private:
+  Eigen::Matrix<double, N, N> L_;  // strictly lower part used
+  Eigen::Matrix<double, N, 1> inverse_diagonal_;
 };
 
-ArmWorkspace::ArmWorkspace(const FlexibleArm& arm) : buffers_(new Buffers(arm)) {}
-ArmWorkspace::~ArmWorkspace() { delete buffers_; }
-void ArmWorkspace::add_memory_to(CacheWarmer& warmer) const { warmer.add(buffers_, sizeof(Buffers)); }
-ArmWorkspace::ArmWorkspace(ArmWorkspace&& other) noexcept : buffers_(other.buffers_) { other.buffers_ = nullptr; }
-ArmWorkspace& ArmWorkspace::operator=(ArmWorkspace&& other) noexcept {
-  if (this != &other) {
-    delete buffers_;
-    buffers_ = other.buffers_;
-    other.buffers_ = nullptr;
+}  // namespace
+
+/// The arm's equations for NQ = 2 + n_modes positions with fixed-size types (docs/model.md): M(q), h(q, qd), the
+/// state derivative, and its exact Jacobians written out by hand (M depends on theta2 and the modal coordinates
+/// only; h is quadratic in the rates).
+template <int NQ>
+class ArmKernel {
+ public:
+  static constexpr int kModes = NQ - 2;
+  static constexpr int NX = 2 * NQ;
+  using Positions = Eigen::Matrix<double, NQ, 1>;
+  using Modes = Eigen::Matrix<double, kModes, 1>;
+  using PositionMatrix = Eigen::Matrix<double, NQ, NQ>;
+  using State = Eigen::Matrix<double, NX, 1>;
+  using Input = Eigen::Matrix<double, 2, 1>;
+  using StateMatrix = Eigen::Matrix<double, NX, NX>;
+  using InputMatrix = Eigen::Matrix<double, NX, 2>;
+
+  explicit ArmKernel(const FlexibleArm& arm)
+      : p_(arm.params_),
+        beam_(arm.beam_),
+        mass_shape_(beam_.mass_shape.data()),
+        moment_shape_(beam_.moment_shape.data()),
+        modal_mass_(beam_.modal_mass.data()),
+        stiffness_(arm.stiffness_.data() + 2 * NQ + 2, Eigen::OuterStride<>(NQ)),
+        damping_(arm.damping_.data() + 2 * NQ + 2, Eigen::OuterStride<>(NQ)) {}
+
+  /// The terms of M and h shared by both (c = cos theta2, s = sin theta2, the modal sums).
+  struct Terms {
+    double c, s;
+    double coupling;         // L1 (S1 c - s a'delta): M(0, 1) - M(1, 1)
+    double coupling_angle;   // d coupling / d theta2 = -L1 (S1 s + c a'delta)
+    double link2_rotation;   // M(1, 1)
+    Modes modal_momentum;    // Mphi delta
+  };
+
+  Terms terms(const Positions& q) const {
+    Terms t;
+    t.c = std::cos(q[1]);
+    t.s = std::sin(q[1]);
+    const auto delta = q.template tail<kModes>();
+    const double a_d = mass_shape_.dot(delta);
+    t.modal_momentum.noalias() = modal_mass_ * delta;
+    t.coupling = p_.L1 * (beam_.first_moment * t.c - t.s * a_d);
+    t.coupling_angle = -p_.L1 * (beam_.first_moment * t.s + t.c * a_d);
+    t.link2_rotation = p_.I_h + p_.I_j + beam_.second_moment + delta.dot(t.modal_momentum);
+    return t;
   }
-  return *this;
-}
+
+  void mass_matrix(const Terms& t, PositionMatrix& M) const {
+    const double link1_rotation = p_.J_L1 + (p_.M_j + beam_.mass) * p_.L1 * p_.L1;
+    M(0, 0) = link1_rotation + 2.0 * t.coupling + t.link2_rotation;
+    M(0, 1) = t.coupling + t.link2_rotation;
+    M(1, 0) = M(0, 1);
+    M(1, 1) = t.link2_rotation;
+    for (int i = 0; i < kModes; ++i) {
+      M(0, 2 + i) = p_.L1 * mass_shape_[i] * t.c + moment_shape_[i];
+      M(2 + i, 0) = M(0, 2 + i);
+      M(1, 2 + i) = moment_shape_[i];
+      M(2 + i, 1) = moment_shape_[i];
+    }
+    M.template bottomRightCorner<kModes, kModes>() = modal_mass_;
+  }
+
+  /// h(q, qd) = Mdot qd - 1/2 d/dq (qd' M qd) (Coriolis and centrifugal terms).
+  void bias(const Terms& t, const Positions& qd, Positions& h) const {
+    const double w1 = qd[0], w2 = qd[1], w = w1 + w2;  // w: absolute angular velocity of link 2
+    const auto delta_rate = qd.template tail<kModes>();
+    const double E = -p_.L1 * t.s * mass_shape_.dot(delta_rate);
+    const double F = 2.0 * t.modal_momentum.dot(delta_rate);
+    h[0] = t.coupling_angle * w2 * (2.0 * w1 + w2) + (2.0 * E + F) * w;
+    h[1] = -t.coupling_angle * w1 * w1 + F * w;
+    h.template tail<kModes>() = (p_.L1 * t.s * w1 * w1) * mass_shape_ - (w * w) * t.modal_momentum;
+  }
+
+  /// The generalized force B u - h - K q - D qd.
+  void force(const Terms& t, const State& x, const Input& u, Positions& f) const {
+    bias(t, x.template tail<NQ>(), f);
+    f = -f;
+    f.template head<2>() += u;
+    f.template tail<kModes>().noalias() -= stiffness_ * x.template segment<kModes>(2);
+    f.template tail<kModes>().noalias() -= damping_ * x.template tail<kModes>();
+  }
+
+  void dynamics(const State& x, const Input& u, State& xdot) const {
+    const Terms t = terms(x.template head<NQ>());
+    PositionMatrix M;
+    mass_matrix(t, M);
+    Positions f;
+    force(t, x, u, f);
+    SmallCholesky<NQ>(M).solve_in_place(f);
+    xdot.template head<NQ>() = x.template tail<NQ>();
+    xdot.template tail<NQ>() = f;
+  }
+
+  /// xdot and its Jacobians. With qdd solving M qdd = f(x, u): d qdd / dx = -M^-1 d(M qdd - f)/dx at fixed qdd.
+  void dynamics_linearized(const State& x, const Input& u, State& xdot, StateMatrix& f_x, InputMatrix& f_u) const {
+    const Positions q = x.template head<NQ>(), qd = x.template tail<NQ>();
+    const Terms t = terms(q);
+    PositionMatrix M;
+    mass_matrix(t, M);
+    Positions f;
+    force(t, x, u, f);
+    const SmallCholesky<NQ> factor(M);
+    Positions a = f;
+    factor.solve_in_place(a);
+
+    // G = d(M a + h + K q + D qd) / d[q, qd] at fixed a (NQ x NX); column 0 (theta1) is zero.
+    Eigen::Matrix<double, NQ, NX> G = Eigen::Matrix<double, NQ, NX>::Zero();
+    const double L1 = p_.L1, w1 = qd[0], w2 = qd[1], w = w1 + w2;
+    const auto delta_rate = qd.template tail<kModes>();
+    const auto a_modes = a.template tail<kModes>();
+    const double a_dd = mass_shape_.dot(delta_rate);
+    const double E = -L1 * t.s * a_dd;
+    const double F = 2.0 * t.modal_momentum.dot(delta_rate);
+    const Modes rate_momentum = modal_mass_ * delta_rate;  // Mphi delta_rate: d F / d delta = 2 of it
+    const double mode_acceleration = mass_shape_.dot(a_modes);
+    // theta2: M a through the coupling (and M(0, 2+i)); h through coupling_angle, E and the modal rows.
+    G(0, 1) = t.coupling_angle * (2.0 * a[0] + a[1]) - L1 * t.s * mode_acceleration - t.coupling * w2 * (2.0 * w1 + w2) -
+              2.0 * L1 * t.c * a_dd * w;
+    G(1, 1) = t.coupling_angle * a[0] + t.coupling * w1 * w1;
+    G.template block<kModes, 1>(2, 1) = (-L1 * t.s * a[0] + L1 * t.c * w1 * w1) * mass_shape_;
+    // delta_k: coupling and link2_rotation in M a; coupling_angle, Mphi delta and F in h; stiffness.
+    for (int k = 0; k < kModes; ++k) {
+      const double coupling_k = -L1 * t.s * mass_shape_[k], rotation_k = 2.0 * t.modal_momentum[k];
+      const double coupling_angle_k = -L1 * t.c * mass_shape_[k];
+      G(0, 2 + k) = (2.0 * coupling_k + rotation_k) * a[0] + (coupling_k + rotation_k) * a[1] +
+                    coupling_angle_k * w2 * (2.0 * w1 + w2) + 2.0 * rate_momentum[k] * w;
+      G(1, 2 + k) = (coupling_k + rotation_k) * a[0] + rotation_k * a[1] - coupling_angle_k * w1 * w1 +
+                    2.0 * rate_momentum[k] * w;
+    }
+    G.template block<kModes, kModes>(2, 2) = -(w * w) * modal_mass_ + stiffness_;
+    // Rates: w1, w2, the modal rates; damping.
+    G(0, NQ) = 2.0 * t.coupling_angle * w2 + 2.0 * E + F;
+    G(1, NQ) = -2.0 * t.coupling_angle * w1 + F;
+    G.template block<kModes, 1>(2, NQ) = (2.0 * L1 * t.s * w1) * mass_shape_ - (2.0 * w) * t.modal_momentum;
+    G(0, NQ + 1) = 2.0 * t.coupling_angle * (w1 + w2) + 2.0 * E + F;
+    G(1, NQ + 1) = F;
+    G.template block<kModes, 1>(2, NQ + 1) = -(2.0 * w) * t.modal_momentum;
+    for (int k = 0; k < kModes; ++k) {
+      G(0, NQ + 2 + k) = 2.0 * (-L1 * t.s * mass_shape_[k] + t.modal_momentum[k]) * w;
+      G(1, NQ + 2 + k) = 2.0 * t.modal_momentum[k] * w;
+    }
+    G.template block<kModes, kModes>(2, NQ + 2) = damping_;
+
+    xdot.template head<NQ>() = qd;
+    xdot.template tail<NQ>() = a;
+    f_x.template topLeftCorner<NQ, NQ>().setZero();
+    f_x.template topRightCorner<NQ, NQ>().setIdentity();
+    factor.solve_in_place(G);
+    f_x.template bottomRows<NQ>() = -G;
+    Eigen::Matrix<double, NQ, 2> input_gain = PositionMatrix::Identity().template leftCols<2>();
+    factor.solve_in_place(input_gain);
+    f_u.template topRows<NQ>().setZero();
+    f_u.template bottomRows<NQ>() = input_gain;
+  }
+
+  void step(const State& x, const Input& u, double dt, int substeps, State& x_next) const {
+    const auto rhs = [this](const State& state, const Input& input, State& rate) { dynamics(state, input, rate); };
+    rk4_integrate<NX, 2>(rhs, x, u, dt, substeps, x_next);
+  }
+
+  void linearize(const State& x, const Input& u, double dt, int substeps, State& x_next, StateMatrix& A,
+                 InputMatrix& B) const {
+    const auto rhs = [this](const State& state, const Input& input, State& rate, StateMatrix& rate_x,
+                            InputMatrix& rate_u) { dynamics_linearized(state, input, rate, rate_x, rate_u); };
+    rk4_integrate_linearized<NX, 2>(rhs, x, u, dt, substeps, x_next, A, B);
+  }
+
+ private:
+  const ArmParams& p_;
+  const BeamModalIntegrals& beam_;
+  Eigen::Map<const Modes> mass_shape_, moment_shape_;
+  Eigen::Map<const Eigen::Matrix<double, kModes, kModes>> modal_mass_;
+  // The modal blocks of K and D (their joint rows and columns are zero).
+  Eigen::Map<const Eigen::Matrix<double, kModes, kModes>, 0, Eigen::OuterStride<>> stiffness_, damping_;
+};
 
 FlexibleArm::FlexibleArm(const ArmParams& params) : params_(params) {
   params_.validate();
@@ -181,100 +288,66 @@ FlexibleArm::FlexibleArm(const ArmParams& params) : params_(params) {
 
 Eigen::MatrixXd FlexibleArm::mass_matrix(const Eigen::Ref<const Eigen::VectorXd>& q) const {
   require_size(q, "q", nq());
-  Eigen::MatrixXd M(nq(), nq());
-  assemble_mass_matrix<double>(params_, beam_, q, M);
-  return M;
+  return with_positions(params_.n_modes, [&](auto positions) -> Eigen::MatrixXd {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    const Kernel kernel(*this);
+    typename Kernel::PositionMatrix M;
+    kernel.mass_matrix(kernel.terms(q), M);
+    return M;
+  });
 }
 
 Eigen::VectorXd FlexibleArm::bias(const Eigen::Ref<const Eigen::VectorXd>& q,
                                   const Eigen::Ref<const Eigen::VectorXd>& qd) const {
   require_size(q, "q", nq());
   require_size(qd, "qd", nq());
-  Eigen::VectorXd h(nq());
-  assemble_bias<double>(params_, beam_, q, qd, h);
-  return h;
+  return with_positions(params_.n_modes, [&](auto positions) -> Eigen::VectorXd {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    const Kernel kernel(*this);
+    typename Kernel::Positions h;
+    kernel.bias(kernel.terms(q), qd, h);
+    return h;
+  });
 }
 
 Eigen::VectorXd FlexibleArm::natural_frequencies() const { return natural_frequencies_; }
-
-void FlexibleArm::evaluate_dynamics(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                    const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> xdot,
-                                    ArmWorkspace::Buffers& b) const {
-  const int n = nq();
-  const auto q = x.head(n);
-  const auto qd = x.tail(n);
-  assemble_mass_matrix<double>(params_, beam_, q, b.mass);
-  assemble_bias<double>(params_, beam_, q, qd, b.bias);
-  b.force = -b.bias;
-  b.force.head<2>() += u;
-  b.force.noalias() -= stiffness_ * q;
-  b.force.noalias() -= damping_ * qd;
-  b.mass_factor.compute(b.mass);
-  b.acceleration = b.mass_factor.solve(b.force);
-  xdot.head(n) = qd;
-  xdot.tail(n) = b.acceleration;
-}
-
-// With qdd solving M qdd = r(x, u), d qdd / dx = M^-1 d(r - M qdd)/dx at fixed qdd: one forward-mode sweep.
-void FlexibleArm::evaluate_dynamics_linearized(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                               const Eigen::Ref<const Eigen::VectorXd>& u,
-                                               Eigen::Ref<Eigen::VectorXd> xdot, Eigen::Ref<Eigen::MatrixXd> f_x,
-                                               Eigen::Ref<Eigen::MatrixXd> f_u, ArmWorkspace::Buffers& b) const {
-  const int n = nq();
-  evaluate_dynamics(x, u, xdot, b);
-  for (int i = 0; i < n; ++i) {
-    b.q_dual[i].value() = x[i];
-    b.qd_dual[i].value() = x[n + i];
-  }
-  assemble_mass_matrix<Dual>(params_, beam_, b.q_dual, b.mass_dual);
-  assemble_bias<Dual>(params_, beam_, b.q_dual, b.qd_dual, b.bias_dual);
-  for (int i = 0; i < n; ++i) {
-    Dual inertial_force = b.bias_dual[i];
-    for (int j = 0; j < n; ++j) inertial_force += b.mass_dual(i, j) * b.acceleration[j];
-    b.acceleration_x.row(i) = -inertial_force.derivatives().transpose();
-  }
-  b.acceleration_x.leftCols(n) -= stiffness_;
-  b.acceleration_x.rightCols(n) -= damping_;
-  b.mass_factor.solveInPlace(b.acceleration_x);
-  b.input_gain.setIdentity(n, n);
-  b.mass_factor.solveInPlace(b.input_gain);
-
-  f_x.setZero();
-  f_x.topRightCorner(n, n).setIdentity();
-  f_x.bottomRows(n) = b.acceleration_x;
-  f_u.setZero();
-  f_u.bottomRows(n) = b.input_gain.leftCols(2);
-}
 
 Eigen::VectorXd FlexibleArm::dynamics(const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u) const {
   require_size(x, "x", nx());
   require_size(u, "u", nu());
-  ArmWorkspace ws(*this);
-  Eigen::VectorXd xdot(nx());
-  evaluate_dynamics(x, u, xdot, ws.buffers());
-  return xdot;
+  return with_positions(params_.n_modes, [&](auto positions) -> Eigen::VectorXd {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    typename Kernel::State xdot;
+    Kernel(*this).dynamics(x, u, xdot);
+    return xdot;
+  });
 }
 
 void FlexibleArm::step_into(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
-                            double dt, int substeps, Eigen::Ref<Eigen::VectorXd> x_next, ArmWorkspace& ws) const {
-  ArmWorkspace::Buffers& b = ws.buffers();
-  const auto rhs = [this, &b](const auto& state, const auto& input, auto& state_rate) {
-    evaluate_dynamics(state, input, state_rate, b);
-  };
-  rk4_integrate(rhs, x, u, dt, substeps, x_next, b.rk4);
+                            double dt, int substeps, Eigen::Ref<Eigen::VectorXd> x_next, ArmWorkspace& /*ws*/) const {
+  with_positions(params_.n_modes, [&](auto positions) {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    typename Kernel::State next;
+    Kernel(*this).step(x, u, dt, substeps, next);
+    x_next = next;
+  });
 }
 
 void FlexibleArm::linearize_into(const Eigen::Ref<const Eigen::VectorXd>& x,
                                  const Eigen::Ref<const Eigen::VectorXd>& u, double dt, int substeps,
                                  Eigen::Ref<Eigen::VectorXd> x_next, Eigen::Ref<Eigen::MatrixXd> A,
-                                 Eigen::Ref<Eigen::MatrixXd> B, ArmWorkspace& ws) const {
-  ArmWorkspace::Buffers& b = ws.buffers();
-  const auto rhs_linearized = [this, &b](const auto& state, const auto& input, auto& state_rate, auto& rate_x,
-                                         auto& rate_u) {
-    evaluate_dynamics_linearized(state, input, state_rate, rate_x, rate_u, b);
-  };
-  rk4_integrate_linearized(rhs_linearized, x, u, dt, substeps, x_next, A, B, b.rk4);
+                                 Eigen::Ref<Eigen::MatrixXd> B, ArmWorkspace& /*ws*/) const {
+  with_positions(params_.n_modes, [&](auto positions) {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    typename Kernel::State next;
+    typename Kernel::StateMatrix state_jacobian;
+    typename Kernel::InputMatrix input_jacobian;
+    Kernel(*this).linearize(x, u, dt, substeps, next, state_jacobian, input_jacobian);
+    x_next = next;
+    A = state_jacobian;
+    B = input_jacobian;
+  });
 }
 
 Eigen::VectorXd FlexibleArm::step(const Eigen::Ref<const Eigen::VectorXd>& x,

@@ -185,26 +185,4 @@ void Condenser::inputs(const Eigen::Ref<const Eigen::VectorXd>& u_prev, const Ei
   for (int l = 1; l < horizon_; ++l) u.col(l) = u.col(l - 1) + dU.segment(l * nu_, nu_);
 }
 
-void Condenser::add_memory_to(CacheWarmer& warmer) const {
-  warmer.add(weighted_jacobian_);
-  warmer.add(stage_hessian_);
-  warmer.add(stage_gradient_);
-  warmer.add(state_error_);
-  warmer.add(weighted_state_error_);
-  warmer.add(sensitivity_);
-  warmer.add(costate_);
-  warmer.add(hessian_rows_);
-  warmer.add(hessian_rows_next_);
-  warmer.add(input_hessian_);
-  warmer.add(input_gradient_);
-  warmer.add(input_offset_);
-  warmer.add(input_scratch_);
-  warmer.add(state_scratch_);
-  warmer.add(P_);
-  warmer.add(q_);
-  warmer.add(constraints_);
-  warmer.add(lower_);
-  warmer.add(upper_);
-}
-
 }  // namespace lbmpc

@@ -119,29 +119,6 @@ Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings,
   lqr_input_.setZero();
   info_.planned_u = Eigen::MatrixXd::Zero(horizon_, nu_);
   info_.predicted_tip = Eigen::MatrixXd::Zero(horizon_, 2);
-  if (predictor_ && !predictor_->uses_state()) register_working_set();
-}
-
-void Controller::register_working_set() {
-  // In the order of first use after the residual model: linearization, condensing, QP, the step's end.
-  ws_.add_memory_to(warmer_);
-  warmer_.add(this, sizeof(*this));
-  for (const Eigen::MatrixXd* m : {&lin_.states, &lin_.A, &lin_.B, &lin_.tip, &lin_.tip_jacobian, &lin_.u_guess}) {
-    warmer_.add(*m);
-  }
-  warmer_.add(predictor_->horizon_residuals());
-  for (const Eigen::MatrixXd* m : {&cost_.tip_ref, &cost_.state_ref, &cost_.terminal_weight, &cost_.du_ref}) {
-    warmer_.add(*m);
-  }
-  warmer_.add(cost_.state_weight);
-  warmer_.add(cost_.du_weight);
-  condenser_.add_memory_to(warmer_);
-  qp_.add_memory_to(warmer_);
-  for (const Eigen::VectorXd* v : {&plan_du_, &warm_dual_, &qp_solution_, &cost_scratch_}) warmer_.add(*v);
-  for (const Eigen::MatrixXd* m : {&plan_u_, &predicted_states_, &predicted_tips_, &info_.planned_u,
-                                   &info_.predicted_tip}) {
-    warmer_.add(*m);
-  }
 }
 
 Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings, const Lstm& lstm)
@@ -223,18 +200,12 @@ void Controller::roll_out(const Eigen::Ref<const Eigen::VectorXd>& x, double& ls
   // The "paper" features do not depend on the predicted states: all H windows first, so a large model's
   // weights evict the linearization's data once per step instead of once per stage.
   const bool residuals_first = predictor_ != nullptr;
-  const bool warm = residuals_first && settings_.prefetch_working_set;
   if (residuals_first) {
     const auto start = Clock::now();
     predictor_->predict_horizon(lin_.u_guess);
     lstm_seconds += seconds_since(start);
-    warmer_.restart();
   }
-  // A slice of the working set per stage (two before the first), so the refill overlaps the arithmetic.
-  const std::size_t slice = warm ? warmer_.lines() / (horizon_ + 1) + 1 : 0;
-  if (warm) warmer_.prefetch_lines(2 * slice);
   for (int l = 0; l < horizon_; ++l) {
-    if (warm && l > 0) warmer_.prefetch_lines(slice);
     linearize_stage(l);
     if (residuals_first) lin_.states.col(l + 1) += predictor_->horizon_residuals().col(l);
     linearize_tip(l);

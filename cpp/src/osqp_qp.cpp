@@ -194,40 +194,4 @@ Eigen::Map<const Eigen::VectorXd> OsqpQp::dual() const {
   return Eigen::Map<const Eigen::VectorXd>(work_->osqp->solution->y, m_);
 }
 
-namespace {
-void add_csc(CacheWarmer& warmer, const csc* matrix) {
-  if (matrix == nullptr) return;
-  const std::size_t nonzeros = static_cast<std::size_t>(matrix->p[matrix->n]);
-  warmer.add(matrix->p, static_cast<std::size_t>(matrix->n + 1) * sizeof(c_int));
-  warmer.add(matrix->i, nonzeros * sizeof(c_int));
-  warmer.add(matrix->x, nonzeros * sizeof(c_float));
-}
-}  // namespace
-
-void OsqpQp::add_memory_to(CacheWarmer& warmer) const {
-  warmer.add(P_values_.data(), P_values_.size() * sizeof(double));
-  warmer.add(warm_x_);
-  warmer.add(warm_y_);
-  const OSQPWorkspace* w = work_->osqp;
-  const std::size_t n = static_cast<std::size_t>(n_), m = static_cast<std::size_t>(m_);
-  warmer.add(w, sizeof(OSQPWorkspace));
-  add_csc(warmer, w->data->P);
-  add_csc(warmer, w->data->A);
-  for (const c_float* v : {w->data->q, w->x, w->x_prev, w->xz_tilde, w->Px, w->Aty, w->Atdelta_y, w->delta_x,
-                           w->Pdelta_x, w->D_temp, w->D_temp_A, w->solution->x}) {
-    warmer.add(v, n * sizeof(c_float));
-  }
-  for (const c_float* v : {w->data->l, w->data->u, w->rho_vec, w->rho_inv_vec, w->y, w->z, w->z_prev, w->Ax,
-                           w->delta_y, w->Adelta_x, w->E_temp, w->solution->y}) {
-    warmer.add(v, m * sizeof(c_float));
-  }
-  warmer.add(w->constr_type, m * sizeof(c_int));
-  if (w->scaling != nullptr) {
-    warmer.add(w->scaling->D, n * sizeof(c_float));
-    warmer.add(w->scaling->Dinv, n * sizeof(c_float));
-    warmer.add(w->scaling->E, m * sizeof(c_float));
-    warmer.add(w->scaling->Einv, m * sizeof(c_float));
-  }
-}
-
 }  // namespace lbmpc

@@ -17,6 +17,10 @@ RiccatiSolver::RiccatiSolver(int nx, int nu, int max_iterations, double toleranc
     *m = Eigen::MatrixXd::Zero(nx, nx);
   }
   R_inv_Bt_ = Eigen::MatrixXd::Zero(nu, nx);
+  PB_ = Eigen::MatrixXd::Zero(nx, nu);
+  gain_rows_ = Eigen::MatrixXd::Zero(nu, nx);
+  scaled_gain_rows_ = Eigen::MatrixXd::Zero(nu, nx);
+  S_ = Eigen::MatrixXd::Zero(nu, nu);
 }
 
 bool RiccatiSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen::Ref<const Eigen::MatrixXd>& B,
@@ -60,6 +64,32 @@ bool RiccatiSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eige
     }
   }
   return false;
+}
+
+bool RiccatiSolver::refine(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen::Ref<const Eigen::MatrixXd>& B,
+                           const Eigen::Ref<const Eigen::MatrixXd>& Q, const Eigen::Ref<const Eigen::MatrixXd>& R,
+                           int max_steps) {
+  // H_ holds P. One step: Y = B'PA, S = R + B'PB, P+ = Q + A'PA - Y' S^-1 Y.
+  for (iterations_ = 1; iterations_ <= max_steps; ++iterations_) {
+    product_.noalias() = H_.lazyProduct(A);  // PA
+    PB_.noalias() = H_ * B;
+    gain_rows_.noalias() = B.transpose() * product_;
+    S_ = R;
+    S_.noalias() += B.transpose() * PB_;
+    r_factor_.compute(S_);
+    scaled_gain_rows_ = gain_rows_;
+    r_factor_.solveInPlace(scaled_gain_rows_);
+    H_next_ = Q;
+    H_next_.noalias() += A.transpose().lazyProduct(product_);
+    H_next_.noalias() -= gain_rows_.transpose() * scaled_gain_rows_;
+    const double change = (H_next_ - H_).cwiseAbs().maxCoeff();
+    H_.swap(H_next_);
+    if (!std::isfinite(change)) return false;
+    if (change <= tolerance_ * H_.cwiseAbs().maxCoeff()) break;
+  }
+  product_ = H_.transpose();
+  H_ = 0.5 * (H_ + product_);
+  return iterations_ <= max_steps && H_.allFinite();
 }
 
 }  // namespace lbmpc

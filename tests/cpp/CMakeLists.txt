@@ -13,7 +13,6 @@ add_executable(lbmpc_cpp_tests
   test_residual_model.cpp
   test_residual_predictor.cpp
   test_controller.cpp
-  test_cache_warmer.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)

@@ -187,30 +187,6 @@ TEST(Controller, ReproducesAFeasibleReferenceOnTheNominalPlant) {
   EXPECT_GE(rigid_tip_error, 100.0 * std::max(tip_error, 1e-6));
 }
 
-// Prefetching the working set after the residual model is a hint to the caches: the closed loop of LB-MPC must be
-// bit-identical with and without it (and it must not read outside the registered memory: ASan runs this test).
-TEST(Controller, PrefetchingTheWorkingSetLeavesTheResultsUnchanged) {
-  const FlexibleArm arm{ArmParams{}};
-  const lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, "paper", 16), 3);
-  MpcSettings with, without;
-  with.horizon = without.horizon = 8;
-  without.prefetch_working_set = false;
-  Controller a(arm, with, lstm), b(arm, without, lstm);
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
-  a.reset(x, Eigen::Vector2d::Zero());
-  b.reset(x, Eigen::Vector2d::Zero());
-  for (int k = 0; k < 40; ++k) {
-    Eigen::MatrixXd ref(with.horizon, 2);
-    for (int l = 0; l < with.horizon; ++l) ref.row(l) << 1.9 + 0.05 * std::cos(0.02 * (k + l)), 0.05 * std::sin(0.02 * (k + l));
-    const Eigen::Vector2d ua = a.step(x, ref);
-    const Eigen::Vector2d ub = b.step(x, ref);
-    ASSERT_EQ(ua, ub) << "step " << k;
-    ASSERT_EQ(a.info().planned_u, b.info().planned_u) << "step " << k;
-    ASSERT_EQ(a.info().predicted_tip, b.info().predicted_tip) << "step " << k;
-    x = arm.step(x, ua, with.dt);
-  }
-  EXPECT_GT(x.head(2).norm(), 1e-3);  // the arm moved: the comparison covered real steps
-}
 
 TEST(Controller, RejectsBadInput) {
   const FlexibleArm arm{ArmParams{}};

@@ -2,28 +2,20 @@
 #include <Eigen/Core>
 
 #include "lbmpc/arm_params.hpp"
-#include "lbmpc/cache_warmer.hpp"
 #include "lbmpc/cantilever_modes.hpp"
 
 namespace lbmpc {
 
 class FlexibleArm;
+template <int NQ>
+class ArmKernel;
 
-/// Mutable scratch memory for the allocation-free FlexibleArm calls; sized once for one arm.
+/// The mutable half of the allocation-free FlexibleArm calls. Their arithmetic uses fixed-size temporaries on the
+/// stack (sizes dispatched on n_modes), so it holds nothing today; kept so that callers own a workspace per thread
+/// as with any model (Pinocchio style) and a future model may keep scratch memory here.
 class ArmWorkspace {
  public:
-  explicit ArmWorkspace(const FlexibleArm& arm);
-  // Implementation-defined buffers (RK4 stages, Jacobians, factorizations) follow.
-  struct Buffers;
-  ~ArmWorkspace();
-  ArmWorkspace(ArmWorkspace&&) noexcept;
-  ArmWorkspace& operator=(ArmWorkspace&&) noexcept;
-  Buffers& buffers() { return *buffers_; }
-  /// Registers its buffers (one block) with `warmer`.
-  void add_memory_to(CacheWarmer& warmer) const;
-
- private:
-  Buffers* buffers_;
+  explicit ArmWorkspace(const FlexibleArm& /*arm*/) {}
 };
 
 /// Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m] (rad, rad, m of modal tip
@@ -68,7 +60,7 @@ class FlexibleArm {
   /// T + V = 1/2 qd' M qd + 1/2 q' K q [J].
   double energy(const Eigen::Ref<const Eigen::VectorXd>& x) const;
 
-  // ---- allocation-free versions for the control loop (no checks beyond debug asserts) ----
+  // ---- allocation-free versions for the control loop (no checks beyond debug asserts; sizes as above) ----
   void step_into(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u, double dt,
                  int substeps, Eigen::Ref<Eigen::VectorXd> x_next, ArmWorkspace& ws) const;
   /// x_next = step(x, u) together with its Jacobians A (nx x nx) and B (nx x 2).
@@ -79,18 +71,14 @@ class FlexibleArm {
   void tip_jacobian_into(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::MatrixXd> J) const;
 
  private:
+  template <int NQ>
+  friend class ArmKernel;
+
   ArmParams params_;
   Eigen::MatrixXd stiffness_;
   Eigen::MatrixXd damping_;
   BeamModalIntegrals beam_;                // modal integrals of link 2 (beam plus payload)
   Eigen::VectorXd natural_frequencies_;    // locked-joint frequencies [rad/s], n_modes
-
-  void evaluate_dynamics(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
-                         Eigen::Ref<Eigen::VectorXd> xdot, ArmWorkspace::Buffers& b) const;
-  void evaluate_dynamics_linearized(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                    const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> xdot,
-                                    Eigen::Ref<Eigen::MatrixXd> f_x, Eigen::Ref<Eigen::MatrixXd> f_u,
-                                    ArmWorkspace::Buffers& b) const;
 };
 
 }  // namespace lbmpc

@@ -1,8 +1,6 @@
 #pragma once
 #include <Eigen/Core>
 
-#include "lbmpc/cache_warmer.hpp"
-
 namespace lbmpc {
 
 /// Linearization of the prediction along a guess of the inputs, stage by stage, for a horizon of H steps.
@@ -72,8 +70,6 @@ class Condenser {
   /// Predicted states x_1..x_H (nx x H) and tips (2 x H) of the linearized model for the increments dU.
   void predict(const LinearizedPrediction& lin, const Eigen::Ref<const Eigen::VectorXd>& dU,
                Eigen::Ref<Eigen::MatrixXd> states, Eigen::Ref<Eigen::MatrixXd> tips);
-  /// Registers all of its buffers with `warmer` (in the order condense() first reads them).
-  void add_memory_to(CacheWarmer& warmer) const;
   /// Inputs u = u_prev + G dU as nu x H.
   void inputs(const Eigen::Ref<const Eigen::VectorXd>& u_prev, const Eigen::Ref<const Eigen::VectorXd>& dU,
               Eigen::Ref<Eigen::MatrixXd> u) const;

@@ -4,7 +4,6 @@
 #include <string>
 
 #include "lbmpc/arm.hpp"
-#include "lbmpc/cache_warmer.hpp"
 #include "lbmpc/condenser.hpp"
 #include "lbmpc/osqp_qp.hpp"
 #include "lbmpc/lstm_residual_model.hpp"
@@ -35,9 +34,6 @@ struct MpcSettings {
   Eigen::Vector2d terminal_input_weight{1e-1, 1e-1};  ///< input weight of the terminal LQR [1/(N m)^2], > 0
   int sqp_iterations = 1;               ///< linearize-condense-solve passes per step (1: real-time iteration)
   bool allow_fingerprint_mismatch = false;  ///< accept an Lstm trained for other nominal parameters
-  /// After a residual model with the "paper" features ran, prefetch the controller's working set (about 200 KB
-  /// at H = 20) into L2 in slices during the linearization (a large model's weights evict it; no effect without one)
-  bool prefetch_working_set = true;
   OsqpSettings osqp;                    ///< QP solver settings
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
@@ -118,7 +114,6 @@ class Controller {
   void linearize_tip(int l);    ///< tip position and Jacobian at x_{l+1}
   void compute_terminal_cost();
   void project_first_move();
-  void register_working_set();
 
   FlexibleArm arm_;
   ArmWorkspace ws_;
@@ -130,9 +125,6 @@ class Controller {
   Condenser condenser_;
   OsqpQp qp_;
   RiccatiSolver riccati_;
-  // The data the linearization, condensing and QP read after a residual model ran ("paper" features only):
-  // prefetched in slices while the stages are linearized (see roll_out).
-  CacheWarmer warmer_;
 
   Eigen::VectorXd stage_state_weight_;  // diag(W), nx
   Eigen::MatrixXd plan_u_;              // nu x H, absolute planned inputs

@@ -3,8 +3,6 @@
 #include <string>
 #include <vector>
 
-#include "lbmpc/cache_warmer.hpp"
-
 namespace lbmpc {
 
 /// Settings of the OSQP ADMM solver (OSQP 0.6 names). Tolerances are absolute/relative residual bounds.
@@ -45,9 +43,6 @@ class OsqpQp {
   /// Returns true if OSQP reports "solved" and the solution is finite.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
-
-  /// Registers the OSQP workspace's arrays (problem data, iterates, scaling, KKT factorization) with `warmer`.
-  void add_memory_to(CacheWarmer& warmer) const;
 
   bool solved() const { return solved_; }
   int status() const;              ///< OSQP status_val (1 solved, -2 max iterations, ...)
