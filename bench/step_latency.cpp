@@ -1,15 +1,21 @@
-// Per-step latency of the controller in a closed-loop tracking task, pure C++, one thread.
-// The nominal arm is both the prediction model and the plant (no noise); the reference is the default 20 s
-// circle of the tip (lbmpc.reference.circle_reference), padded with its end point past 20 s.
+// Per-sample latency of the controller in a closed-loop tracking task, pure C++, one thread.
+// The task: the default 20 s circle of the tip (lbmpc.reference.circle_reference) with its feasible reference
+// (lbmpc.feasible_reference: a motion of the nominal model along it, as state and input reference), read from the CSV
+// that bench/make_circle_reference.py writes (make bench writes build/release/bench/circle_reference.csv once), the
+// last sample repeated past 20 s. The nominal arm is both the prediction model and the plant (no noise).
 // Controllers: nominal MPC; nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
-// every step (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
+// every sample (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
 // LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
 // weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. A random LSTM's
 // outputs are scaled by 1e-6 (Lstm::random's output_scale: its random normalization would otherwise add residuals
-// of order one per sample and derail the task); the LSTM work per step is unchanged.
+// of order one per sample and derail the task); the LSTM work per sample is unchanged.
+// Modes: "rti", the real-time iteration as deployed: prepare() for sample k (timed as prepare_us), then feedback(x_k)
+// (feedback_us); total_us = prepare_us + feedback_us. "step": step(x_k) (total_us; prepare_us and feedback_us its
+// two halves).
 // After the runs, "rest_comparison": the largest LB-MPC's non-LSTM part against nominal MPC, interleaved in one run.
-// Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
-// horizon instead of all three, --only one controller (nominal, nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
+// Usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] [--mode rti|step|both]
+// [--reference FILE]: --horizon runs one horizon instead of all three, --only one controller (nominal,
+// nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model), --mode one mode (default both).
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -86,7 +92,7 @@ Percentiles percentiles(std::vector<double> values) {
 }
 
 struct RunResult {
-  std::vector<double> total, lstm, condense, qp, iterations;
+  std::vector<double> total, prepare, feedback, lstm, condense, qp, iterations;
   int fallbacks = 0;
   double rmse = 0.0;
 };
@@ -101,8 +107,9 @@ float stream_through(const std::vector<float>& buffer) {
 /// A controller tracking the default circle on the nominal arm (its own plant state), one timed step at a time.
 class ClosedLoop {
  public:
-  ClosedLoop(lbmpc::Controller& controller, const Task& task, int samples)
+  ClosedLoop(lbmpc::Controller& controller, const Task& task, int samples, bool real_time_iteration)
       : controller_(controller),
+        real_time_iteration_(real_time_iteration),
         arm_(controller.nominal()),
         horizon_(controller.settings().horizon),
         circle_(padded(task.tips, samples + horizon_ + 1)),
@@ -116,17 +123,33 @@ class ClosedLoop {
         input_window_(horizon_, 2) {
     controller_.reset(x_, Eigen::Vector2d::Zero());
   }
-  /// One step (streaming `flush` through the cache first, untimed, if given); appends its times to `r`.
+  /// One sample (streaming `flush` through the cache first, untimed, if given); appends its times to `r`.
   void step(RunResult& r, const std::vector<float>* flush = nullptr) {
+    using Clock = std::chrono::steady_clock;
+    const auto microseconds = [](Clock::time_point from, Clock::time_point to) {
+      return std::chrono::duration<double, std::micro>(to - from).count();
+    };
     window_ = circle_.middleRows(k_ + 1, horizon_);
     state_window_ = states_.middleRows(k_ + 1, horizon_);
     input_window_ = inputs_.middleRows(k_, horizon_);
     if (flush) flush_sink = stream_through(*flush);
-    const auto start = std::chrono::steady_clock::now();
-    const Eigen::Vector2d u = controller_.step(x_, window_, state_window_, input_window_);
-    const double elapsed = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+    Eigen::Vector2d u;
+    const auto start = Clock::now();
+    if (real_time_iteration_) {
+      controller_.prepare(window_, state_window_, input_window_);
+      const auto measured = Clock::now();
+      u = controller_.feedback(x_);
+      const auto end = Clock::now();
+      r.prepare.push_back(microseconds(start, measured));
+      r.feedback.push_back(microseconds(measured, end));
+      r.total.push_back(microseconds(start, end));
+    } else {
+      u = controller_.step(x_, window_, state_window_, input_window_);
+      r.total.push_back(microseconds(start, Clock::now()));
+      r.prepare.push_back(controller_.info().time_prepare_us);
+      r.feedback.push_back(controller_.info().time_feedback_us);
+    }
     const lbmpc::StepInfo& info = controller_.info();
-    r.total.push_back(elapsed);
     r.lstm.push_back(info.time_lstm_us);
     r.condense.push_back(info.time_condense_us);
     r.qp.push_back(info.time_qp_us);
@@ -144,6 +167,7 @@ class ClosedLoop {
 
  private:
   lbmpc::Controller& controller_;
+  bool real_time_iteration_;
   const lbmpc::FlexibleArm& arm_;
   int horizon_;
   Eigen::MatrixXd circle_, states_, inputs_;
@@ -157,8 +181,9 @@ class ClosedLoop {
 
 /// Closed loop of `steps` samples; if `flush` is given it is streamed through the cache before every step,
 /// outside the timed region.
-RunResult run(lbmpc::Controller& controller, const Task& task, int steps, const std::vector<float>* flush = nullptr) {
-  ClosedLoop loop(controller, task, steps);
+RunResult run(lbmpc::Controller& controller, const Task& task, int steps, bool real_time_iteration,
+              const std::vector<float>* flush = nullptr) {
+  ClosedLoop loop(controller, task, steps, real_time_iteration);
   RunResult r;
   for (int k = 0; k < steps; ++k) loop.step(r, flush);
   return r;
@@ -183,14 +208,17 @@ double window_prediction_us(lbmpc::Lstm lstm) {
   return percentiles(times).p50;
 }
 
-void print_result(const std::string& name, int horizon, const RunResult& r, double window_us, bool last) {
-  std::printf("    {\"controller\": \"%s\", \"horizon\": %d, \"tip_rmse_mm\": %.2f, \"fallbacks\": %d,\n", name.c_str(),
-              horizon, 1e3 * r.rmse, r.fallbacks);
+void print_result(const std::string& name, const char* mode, int horizon, const RunResult& r, double window_us,
+                  bool last) {
+  std::printf("    {\"controller\": \"%s\", \"mode\": \"%s\", \"horizon\": %d, \"tip_rmse_mm\": %.3f, \"fallbacks\": %d,\n",
+              name.c_str(), mode, horizon, 1e3 * r.rmse, r.fallbacks);
   if (window_us > 0.0) {
     std::printf("      \"lstm_window_us\": %.2f, \"lstm_p50_over_H_windows\": %.3f,\n", window_us,
                 percentiles(r.lstm).p50 / (horizon * window_us));
   }
   print_part("total_us", r.total, false);
+  print_part("prepare_us", r.prepare, false);
+  print_part("feedback_us", r.feedback, false);
   print_part("lstm_us", r.lstm, false);
   print_part("condense_us", r.condense, false);
   print_part("qp_us", r.qp, false);
@@ -206,7 +234,7 @@ double rest_p50(const RunResult& r) {
   return percentiles(rest).p50;
 }
 
-/// The non-LSTM part ("rest" = total - LSTM) of LB-MPC against nominal MPC, measured in one run: the controllers
+/// The non-LSTM part ("rest" = total - LSTM) of LB-MPC against nominal MPC (real-time iteration), measured in one run: the controllers
 /// take turns in blocks (12 steps of each nominal variant, of which the first 2 only refill the caches the LB-MPC
 /// blocks evicted and are not counted; 3 steps of LB-MPC), so drifts in the machine's speed hit all of them alike.
 /// Variants: nominal MPC, nominal MPC with `flush` streamed through the cache before each step, LB-MPC with `lstm`.
@@ -218,8 +246,8 @@ void compare_rest(const lbmpc::FlexibleArm& arm, const Task& task, const lbmpc::
   settings.horizon = horizon;
   settings.allow_fingerprint_mismatch = true;
   lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm);
-  ClosedLoop nominal_loop(nominal, task, rounds * kNominalBlock), flushed_loop(flushed, task, rounds * kNominalBlock),
-      lbmpc_loop(lbmpc, task, rounds * kLstmBlock);
+  ClosedLoop nominal_loop(nominal, task, rounds * kNominalBlock, true),
+      flushed_loop(flushed, task, rounds * kNominalBlock, true), lbmpc_loop(lbmpc, task, rounds * kLstmBlock, true);
   RunResult nominal_r, flushed_r, lbmpc_r, refill;
   for (int round = 0; round < rounds; ++round) {
     for (int k = 0; k < kNominalBlock; ++k) nominal_loop.step(k < kRefillSteps ? refill : nominal_r);
@@ -240,15 +268,16 @@ void compare_rest(const lbmpc::FlexibleArm& arm, const Task& task, const lbmpc::
 
 int main(int argc, char** argv) {
   int steps = 2000;
-  std::string model_path, only, reference_path = "build/release/bench/circle_reference.csv";
+  std::string model_path, only, mode = "both", reference_path = "build/release/bench/circle_reference.csv";
   std::vector<int> horizons{10, 20, 50};
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
-      std::printf("usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]\n");
+      std::printf("usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] "
+                  "[--mode rti|step|both] [--reference FILE]\n");
       return 0;
     }
-    if (arg == "--model" || arg == "--horizon" || arg == "--only" || arg == "--reference") {
+    if (arg == "--model" || arg == "--horizon" || arg == "--only" || arg == "--reference" || arg == "--mode") {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "step_latency: %s needs a value\n", arg.c_str());
         return 2;
@@ -257,6 +286,13 @@ int main(int argc, char** argv) {
       if (arg == "--model") model_path = value;
       if (arg == "--only") only = value;
       if (arg == "--reference") reference_path = value;
+      if (arg == "--mode") {
+        if (value != "rti" && value != "step" && value != "both") {
+          std::fprintf(stderr, "step_latency: --mode must be rti, step or both, got '%s'\n", value.c_str());
+          return 2;
+        }
+        mode = value;
+      }
       if (arg == "--horizon") {
         const int horizon = std::atoi(value.c_str());
         if (horizon < 1) {
@@ -324,20 +360,28 @@ int main(int argc, char** argv) {
   }
   // 12.7 MB: the float32 weights of the 2-layer hidden-512 LSTM (about 3.2 M parameters), 6x the 2 MiB L2.
   const std::vector<float> flush_buffer(12700000 / sizeof(float), 1.0f);
-  std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n  \"runs\": [\n", steps);
+  std::vector<bool> modes;  // real_time_iteration per mode
+  if (mode != "step") modes.push_back(true);
+  if (mode != "rti") modes.push_back(false);
+  std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle with its feasible reference (%s), nominal arm as "
+              "plant, no noise\",\n  \"runs\": [\n",
+              steps, reference_path.c_str());
   for (std::size_t v = 0; v < variants.size(); ++v) {
     const double window_us = variants[v].lstm ? window_prediction_us(*variants[v].lstm) : 0.0;
     for (std::size_t h = 0; h < horizons.size(); ++h) {
-      lbmpc::MpcSettings settings;
-      settings.horizon = horizons[h];
-      settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
-      auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
-                                         : std::make_unique<lbmpc::Controller>(arm, settings);
-      const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;
-      run(*controller, task, 20, flush);  // warm-up (caches, branch predictors)
-      const RunResult r = run(*controller, task, steps, flush);
-      print_result(variants[v].name, horizons[h], r, window_us, v + 1 == variants.size() && h + 1 == horizons.size());
-      std::fflush(stdout);
+      for (std::size_t m = 0; m < modes.size(); ++m) {
+        lbmpc::MpcSettings settings;
+        settings.horizon = horizons[h];
+        settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
+        auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
+                                           : std::make_unique<lbmpc::Controller>(arm, settings);
+        const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;
+        run(*controller, task, 20, modes[m], flush);  // warm-up (caches, branch predictors)
+        const RunResult r = run(*controller, task, steps, modes[m], flush);
+        const bool last = v + 1 == variants.size() && h + 1 == horizons.size() && m + 1 == modes.size();
+        print_result(variants[v].name, modes[m] ? "rti" : "step", horizons[h], r, window_us, last);
+        std::fflush(stdout);
+      }
     }
   }
   // The rest of the largest LB-MPC against nominal MPC, interleaved, at H = 20 (or the one --horizon).

@@ -1,6 +1,5 @@
 #include "lbmpc/arm.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <cmath>
 #include <sstream>
@@ -9,6 +8,7 @@
 #include <type_traits>
 
 #include "lbmpc/rk4.hpp"
+#include "small_factorizations.hpp"
 
 namespace lbmpc {
 
@@ -52,41 +52,6 @@ decltype(auto) with_positions(int n_modes, F&& f) {
       return f(std::integral_constant<int, 6>{});
   }
 }
-
-/// Cholesky factor of a small SPD matrix with compile-time loops (Eigen's LLT solves with a matrix right-hand side
-/// go through its runtime-sized triangular kernels, several times slower at these sizes).
-template <int N>
-class SmallCholesky {
- public:
-  explicit SmallCholesky(const Eigen::Matrix<double, N, N>& M) {
-    for (int j = 0; j < N; ++j) {
-      double d = M(j, j);
-      for (int k = 0; k < j; ++k) d -= L_(j, k) * L_(j, k);
-      inverse_diagonal_[j] = 1.0 / std::sqrt(d);
-      for (int i = j + 1; i < N; ++i) {
-        double v = M(i, j);
-        for (int k = 0; k < j; ++k) v -= L_(i, k) * L_(j, k);
-        L_(i, j) = v * inverse_diagonal_[j];
-      }
-    }
-  }
-  /// B <- M^-1 B, B with N rows.
-  template <class Derived>
-  void solve_in_place(Eigen::MatrixBase<Derived>& B) const {
-    for (int i = 0; i < N; ++i) {  // L y = B
-      for (int k = 0; k < i; ++k) B.row(i) -= L_(i, k) * B.row(k);
-      B.row(i) *= inverse_diagonal_[i];
-    }
-    for (int i = N - 1; i >= 0; --i) {  // L' x = y
-      for (int k = i + 1; k < N; ++k) B.row(i) -= L_(k, i) * B.row(k);
-      B.row(i) *= inverse_diagonal_[i];
-    }
-  }
-
- private:
-  Eigen::Matrix<double, N, N> L_;  // strictly lower part used
-  Eigen::Matrix<double, N, 1> inverse_diagonal_;
-};
 
 }  // namespace
 
@@ -178,7 +143,7 @@ class ArmKernel {
     mass_matrix(t, M);
     Positions f;
     force(t, x, u, f);
-    SmallCholesky<NQ>(M).solve_in_place(f);
+    detail::SmallCholesky<NQ>(M).solve_in_place(f);
     xdot.template head<NQ>() = x.template tail<NQ>();
     xdot.template tail<NQ>() = f;
   }
@@ -191,7 +156,7 @@ class ArmKernel {
     mass_matrix(t, M);
     Positions f;
     force(t, x, u, f);
-    const SmallCholesky<NQ> factor(M);
+    const detail::SmallCholesky<NQ> factor(M);
     Positions a = f;
     factor.solve_in_place(a);
 

@@ -42,13 +42,13 @@ CondenserCost::CondenserCost(int nx, int nu, int horizon)
 Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(horizon) {
   require_sizes(nx, nu, horizon);
   const int n = nu * horizon;
-  sensitivity_ = Eigen::MatrixXd::Zero(nx * horizon, n);
+  sensitivity_ = Eigen::MatrixXd::Zero(nx * horizon, nx + n);
   stage_hessian_ = Eigen::MatrixXd::Zero(nx, nx * horizon);
   stage_gradient_ = Eigen::MatrixXd::Zero(nx, horizon);
   costate_ = Eigen::MatrixXd::Zero(nx, horizon);
-  hessian_rows_ = Eigen::MatrixXd::Zero(nx, n);
-  hessian_rows_next_ = Eigen::MatrixXd::Zero(nx, n);
-  input_hessian_ = Eigen::MatrixXd::Zero(n, n);
+  hessian_rows_ = Eigen::MatrixXd::Zero(nx, nx + n);
+  hessian_rows_next_ = Eigen::MatrixXd::Zero(nx, nx + n);
+  input_hessian_ = Eigen::MatrixXd::Zero(n, nx + n);
   input_gradient_ = Eigen::VectorXd::Zero(n);
   input_offset_ = Eigen::VectorXd::Zero(n);
   input_scratch_ = Eigen::VectorXd::Zero(n);
@@ -58,6 +58,9 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
   weighted_jacobian_ = Eigen::MatrixXd::Zero(2, nx);
   P_ = Eigen::MatrixXd::Zero(n, n);
   q_ = Eigen::VectorXd::Zero(n);
+  q_state_gain_ = Eigen::MatrixXd::Zero(n, nx);
+  constant_state_gradient_ = Eigen::VectorXd::Zero(nx);
+  constant_state_hessian_ = Eigen::MatrixXd::Zero(nx, nx);
   constraints_ = Eigen::MatrixXd::Zero(2 * n, n);
   constraints_.topRows(n).setIdentity();
   for (int i = 0; i < horizon; ++i) {
@@ -68,15 +71,19 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
 }
 
 void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& cost) {
-  const int nx = nx_, nu = nu_, H = horizon_;
+  const int nx = nx_, nu = nu_, H = horizon_, n = nu * H;
 
-  // Sensitivities S(l, j) = d x_{l+1} / d u_j: B_l on the diagonal, A_l S(l-1, j) below it (all j < l at once).
+  // Sensitivities of x_{l+1}: [S_x(l), S(l, 0..l)] with S_x(l) = A_l S_x(l-1) (S_x(0) = A_0), S(l, l) = B_l and
+  // S(l, j) = A_l S(l-1, j) for j < l: one product per stage over the state columns and the input columns j < l.
   for (int l = 0; l < H; ++l) {
-    sensitivity_.block(l * nx, l * nu, nx, nu) = lin.B.middleCols(l * nu, nu);
-    if (l > 0) {
-      sensitivity_.block(l * nx, 0, nx, l * nu).noalias() =
-          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, 0, nx, l * nu);
+    auto row = sensitivity_.middleRows(l * nx, nx);
+    if (l == 0) {
+      row.leftCols(nx) = lin.A.leftCols(nx);
+    } else {
+      row.leftCols(nx + l * nu).noalias() =
+          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, 0, nx, nx + l * nu);
     }
+    row.middleCols(nx + l * nu, nu) = lin.B.middleCols(l * nu, nu);
   }
 
   // Stage Hessians and gradients of J in the state x_{l+1}, and J at the guess.
@@ -113,34 +120,45 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
     input_gradient_.segment(j * nu, nu).noalias() = lin.B.middleCols(j * nu, nu).transpose() * costate_.col(j);
   }
 
-  // Hessian in the inputs, block row i, all column blocks j <= i at once: Hu(i, j) = B_i' M_i(j),
-  // M_i = Hx_i S(i, .) + A_{i+1}' M_{i+1}, from i = H-1 down to 0.
+  // Hessian in [x_0, u], block row i, the state columns and all input column blocks j <= i at once:
+  // [K_i, Hu(i, j)] = B_i' M_i, M_i = Hx_i [S_x(i), S(i, .)] + A_{i+1}' M_{i+1}, from i = H-1 down to 0.
+  // M_0's state columns are Lambda_0 = sum_l (A_1 .. A_l)' Hx_l S_x(l).
   for (int i = H - 1; i >= 0; --i) {
-    const int cols = (i + 1) * nu;
+    const int cols = nx + (i + 1) * nu;
     auto M = hessian_rows_.leftCols(cols);
     M.noalias() = stage_hessian_.middleCols(i * nx, nx) * sensitivity_.block(i * nx, 0, nx, cols);
     if (i + 1 < H) M.noalias() += lin.A.middleCols((i + 1) * nx, nx).transpose() * hessian_rows_next_.leftCols(cols);
     input_hessian_.block(i * nu, 0, nu, cols).noalias() = lin.B.middleCols(i * nu, nu).transpose() * M;
     hessian_rows_next_.leftCols(cols) = M;
   }
+  auto input_hessian = input_hessian_.rightCols(n);
   for (int j = 0; j < H; ++j) {
     for (int i = 0; i < j; ++i) {
-      input_hessian_.block(i * nu, j * nu, nu, nu) = input_hessian_.block(j * nu, i * nu, nu, nu).transpose();
+      input_hessian.block(i * nu, j * nu, nu, nu) = input_hessian.block(j * nu, i * nu, nu, nu).transpose();
     }
   }
+  const auto input_state_gain = input_hessian_.leftCols(nx);  // K = S_u' Hx S_x: d gu / d x_0
 
   // Offset of the inputs: u = u_guess + (G dU + d0), d0 = u_prev stacked - u_guess.
   for (int l = 0; l < H; ++l) input_offset_.segment(l * nu, nu) = lin.u_prev - lin.u_guess.col(l);
-  input_scratch_.noalias() = input_hessian_ * input_offset_;
+  input_scratch_.noalias() = input_hessian * input_offset_;
   constant_ = cost_at_guess + 2.0 * input_gradient_.dot(input_offset_) + input_offset_.dot(input_scratch_);
   input_scratch_ += input_gradient_;
+  // The initial state: J(d) = J + 2 (S_x' g + K' d0)' d + d' S_x' Hx S_x d at dU = 0.
+  constant_state_gradient_.noalias() = 2.0 * lin.A.leftCols(nx).transpose() * costate_.col(0);
+  constant_state_gradient_.noalias() += 2.0 * input_state_gain.transpose() * input_offset_;
+  constant_state_hessian_.noalias() = lin.A.leftCols(nx).transpose() * hessian_rows_next_.leftCols(nx);
 
-  // q = 2 G' (gu + Hu d0): suffix sums of the blocks.
+  // q = 2 G' (gu + Hu d0) and Q_x = 2 G' K: suffix sums of the blocks.
   q_ = 2.0 * input_scratch_;
-  for (int a = H - 2; a >= 0; --a) q_.segment(a * nu, nu) += q_.segment((a + 1) * nu, nu);
+  q_state_gain_ = 2.0 * input_state_gain;
+  for (int a = H - 2; a >= 0; --a) {
+    q_.segment(a * nu, nu) += q_.segment((a + 1) * nu, nu);
+    q_state_gain_.middleRows(a * nu, nu) += q_state_gain_.middleRows((a + 1) * nu, nu);
+  }
 
   // P = 2 (G' Hu G + R): suffix sums over block rows, then block columns.
-  P_ = 2.0 * input_hessian_;
+  P_ = 2.0 * input_hessian;
   for (int a = H - 2; a >= 0; --a) P_.middleRows(a * nu, nu) += P_.middleRows((a + 1) * nu, nu);
   for (int b = H - 2; b >= 0; --b) P_.middleCols(b * nu, nu) += P_.middleCols((b + 1) * nu, nu);
   for (int l = 0; l < H; ++l) P_.diagonal().segment(l * nu, nu) += 2.0 * cost.du_weight;
@@ -150,6 +168,15 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
     q_.segment(l * nu, nu) -= 2.0 * cost.du_weight.cwiseProduct(cost.du_ref.col(l));
     constant_ += cost.du_ref.col(l).dot(cost.du_weight.cwiseProduct(cost.du_ref.col(l)));
   }
+}
+
+void Condenser::gradient_at(const Eigen::Ref<const Eigen::VectorXd>& deviation, Eigen::Ref<Eigen::VectorXd> out) const {
+  out = q_;
+  out.noalias() += q_state_gain_ * deviation;
+}
+
+double Condenser::constant_at(const Eigen::Ref<const Eigen::VectorXd>& deviation) const {
+  return constant_ + constant_state_gradient_.dot(deviation) + deviation.dot(constant_state_hessian_ * deviation);
 }
 
 void Condenser::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev,
@@ -165,13 +192,15 @@ void Condenser::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev,
 }
 
 void Condenser::predict(const LinearizedPrediction& lin, const Eigen::Ref<const Eigen::VectorXd>& dU,
-                        Eigen::Ref<Eigen::MatrixXd> states, Eigen::Ref<Eigen::MatrixXd> tips) {
+                        const Eigen::Ref<const Eigen::VectorXd>& deviation, Eigen::Ref<Eigen::MatrixXd> states,
+                        Eigen::Ref<Eigen::MatrixXd> tips) {
   const int nx = nx_, nu = nu_, H = horizon_;
   // input_scratch_ = G dU + d0, the change of the inputs from the guess.
   input_scratch_.segment(0, nu) = dU.segment(0, nu);
   for (int l = 1; l < H; ++l) input_scratch_.segment(l * nu, nu) = input_scratch_.segment((l - 1) * nu, nu) + dU.segment(l * nu, nu);
   for (int l = 0; l < H; ++l) input_scratch_.segment(l * nu, nu) += lin.u_prev - lin.u_guess.col(l);
-  state_scratch_.noalias() = sensitivity_ * input_scratch_;
+  state_scratch_.noalias() = input_sensitivity() * input_scratch_;
+  state_scratch_.noalias() += state_sensitivity() * deviation;
   for (int l = 0; l < H; ++l) {
     states.col(l) = lin.states.col(l + 1) + state_scratch_.segment(l * nx, nx);
     tips.col(l) = lin.tip.col(l);

@@ -46,6 +46,7 @@ void OsqpSettings::validate() const {
   require(rho > 0.0 && std::isfinite(rho), "rho", "a finite value > 0", rho);
   require(adaptive_rho_interval >= 0, "adaptive_rho_interval", ">= 0", adaptive_rho_interval);
   require(check_termination >= 1, "check_termination", ">= 1", check_termination);
+  require(scaling >= 0, "scaling", ">= 0", scaling);
 }
 
 OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings)
@@ -103,6 +104,7 @@ OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const
   s.adaptive_rho = settings.adaptive_rho_interval > 0 ? 1 : 0;
   s.adaptive_rho_interval = settings.adaptive_rho_interval;
   s.check_termination = settings.check_termination;
+  s.scaling = settings.scaling;
   work_ = new Workspace;
   const c_int flag = osqp_setup(&work_->osqp, &data, &s);
   if (flag != 0 || work_->osqp == nullptr) {
@@ -121,6 +123,7 @@ void OsqpQp::release() {
 
 OsqpQp::OsqpQp(OsqpQp&& other) noexcept
     : n_(other.n_), m_(other.m_), work_(std::exchange(other.work_, nullptr)), solved_(other.solved_),
+      hessian_rejected_(other.hessian_rejected_), bounds_rejected_(other.bounds_rejected_),
       update_error_(other.update_error_), P_values_(std::move(other.P_values_)), warm_x_(std::move(other.warm_x_)),
       warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
 
@@ -131,6 +134,8 @@ OsqpQp& OsqpQp::operator=(OsqpQp&& other) noexcept {
     m_ = other.m_;
     work_ = std::exchange(other.work_, nullptr);
     solved_ = other.solved_;
+    hessian_rejected_ = other.hessian_rejected_;
+    bounds_rejected_ = other.bounds_rejected_;
     update_error_ = other.update_error_;
     P_values_ = std::move(other.P_values_);
     warm_x_ = std::move(other.warm_x_);
@@ -151,16 +156,29 @@ void OsqpQp::warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen:
   has_warm_start_ = true;
 }
 
-bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
-                   const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+bool OsqpQp::set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P) {
   std::size_t k = 0;
   for (int j = 0; j < n_; ++j) {
     for (int i = 0; i <= j; ++i) P_values_[k++] = P(i, j);
   }
-  update_error_ = 0;
-  update_error_ |= static_cast<int>(osqp_update_P(work_->osqp, P_values_.data(), OSQP_NULL, 0));
-  update_error_ |= static_cast<int>(osqp_update_lin_cost(work_->osqp, q.data()));
-  update_error_ |= static_cast<int>(osqp_update_bounds(work_->osqp, l.data(), u.data()));
+  hessian_rejected_ = osqp_update_P(work_->osqp, P_values_.data(), OSQP_NULL, 0) != 0;
+  return !hessian_rejected_;
+}
+
+bool OsqpQp::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+  bounds_rejected_ = osqp_update_bounds(work_->osqp, l.data(), u.data()) != 0;
+  return !bounds_rejected_;
+}
+
+bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
+                   const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+  set_hessian(P);
+  set_bounds(l, u);
+  return solve(q);
+}
+
+bool OsqpQp::solve(const Eigen::Ref<const Eigen::VectorXd>& q) {
+  update_error_ = hessian_rejected_ || bounds_rejected_ || osqp_update_lin_cost(work_->osqp, q.data()) != 0;
   if (update_error_ != 0) {
     solved_ = false;
     return false;

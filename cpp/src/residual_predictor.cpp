@@ -1,5 +1,6 @@
 #include "lbmpc/residual_predictor.hpp"
 
+#include <chrono>
 #include <cmath>
 #if defined(__AVX__)
 #include <immintrin.h>
@@ -11,6 +12,8 @@ namespace lbmpc {
 
 namespace {
 [[noreturn]] void reject(const std::string& what) { throw std::invalid_argument("lstm: " + what); }
+
+using Clock = std::chrono::steady_clock;
 }  // namespace
 
 ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int nx, int nu, double dt, int horizon,
@@ -40,8 +43,18 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
            nominal_fingerprint + "\" (trained for other arm parameters; allow_fingerprint_mismatch=True overrides)");
   }
   window_ = info.window;
-  features_ = Eigen::MatrixXd::Zero(window_ - 1 + horizon, info.n_in);
-  horizon_residuals_ = Eigen::MatrixXd::Zero(nx, horizon);
+  features_ = Eigen::MatrixXd::Zero(window_ + horizon, info.n_in);
+  residuals_ = Eigen::MatrixXd::Zero(nx, horizon + 1);
+}
+
+void ResidualPredictor::begin_sample() {
+#if defined(__AVX__)
+  // Clears the upper halves of the vector registers. Measured here (GCC 12, -march=native, glibc 2.36): without
+  // it, with a residual model in the loop, the controller's reference IK that follows (glibc's SSE-encoded atan2
+  // and round) took about 2.8 us per call instead of 0.2 us (55 us per step at H = 20). Which code leaves the
+  // upper state dirty is not identified.
+  _mm256_zeroupper();
+#endif
 }
 
 void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
@@ -50,37 +63,36 @@ void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const
     features_.row(r).segment(layout_.dx_column, nx_).setZero();
     features_.row(r).segment(layout_.u_column, nu_) = u_prev.transpose();
   }
+  residuals_.setZero();
+  current_known_ = true;
 }
 
-void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                     const Eigen::Ref<const Eigen::VectorXd>& dx, bool shift_history) {
-#if defined(__AVX__)
-  // Clears the upper halves of the vector registers. Measured here (GCC 12, -march=native, glibc 2.36): without
-  // it, with a residual model in the loop, the controller's reference IK that follows (glibc's SSE-encoded atan2
-  // and round) took about 2.8 us per call instead of 0.2 us (55 us per step at H = 20). Which code leaves the
-  // upper state dirty is not identified.
-  _mm256_zeroupper();
-#endif
-  const int current = window_ - 1;
-  if (shift_history) {
-    for (int r = 0; r < current; ++r) features_.row(r) = features_.row(r + 1);
-  }
-  if (uses_state_) features_.row(current).segment(layout_.x_column, nx_) = x.transpose();
-  features_.row(current).segment(layout_.dx_column, nx_) = dx.transpose();
+void ResidualPredictor::set_current(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                    const Eigen::Ref<const Eigen::VectorXd>& dx) {
+  if (uses_state_) features_.row(window_).segment(layout_.x_column, nx_) = x.transpose();
+  features_.row(window_).segment(layout_.dx_column, nx_) = dx.transpose();
+  current_known_ = true;
 }
 
-void ResidualPredictor::predict_stage(int l, const Eigen::Ref<const Eigen::VectorXd>& x,
-                                      const Eigen::Ref<const Eigen::VectorXd>& u, Eigen::Ref<Eigen::VectorXd> dx_next) {
-  if (l > 0 && uses_state_) features_.row(window_ - 1 + l).segment(layout_.x_column, nx_) = x.transpose();
-  predict_window(l, u, dx_next);
+void ResidualPredictor::begin_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
+  for (int l = 0; l < horizon_; ++l) features_.row(window_ + l).segment(layout_.u_column, nu_) = u_guess.col(l).transpose();
 }
 
-void ResidualPredictor::predict_window(int l, const Eigen::Ref<const Eigen::VectorXd>& u,
-                                       Eigen::Ref<Eigen::VectorXd> dx_next) {
-  const int row = window_ - 1 + l;
-  features_.row(row).segment(layout_.u_column, nu_) = u.transpose();
-  model_->predict_into(features_.middleRows(l, window_), dx_next);
-  if (l + 1 < horizon_) features_.row(row + 1).segment(layout_.dx_column, nx_) = dx_next.transpose();
+int ResidualPredictor::advance_horizon(int stage) {
+  // The windows first .. H as `count` windows of the model over the rows from `first` on.
+  const int first = first_window(), count = horizon_ + 1 - first;
+  const auto start = Clock::now();
+  const int finished = model_->predict_horizon_stage(stage, count, features_.bottomRows(features_.rows() - first),
+                                                     residuals_.rightCols(count));
+  model_seconds_ += std::chrono::duration<double>(Clock::now() - start).count();
+  if (finished < 0) return -1;
+  const int j = finished + first;
+  if (j < horizon_) features_.row(window_ + j).segment(layout_.dx_column, nx_) = residuals_.col(j).transpose();
+  return j;
+}
+
+void ResidualPredictor::set_predicted_state(int j, const Eigen::Ref<const Eigen::VectorXd>& x) {
+  if (uses_state_ && j >= 0 && j < horizon_) features_.row(window_ + j).segment(layout_.x_column, nx_) = x.transpose();
 }
 
 void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
@@ -89,24 +101,18 @@ void ResidualPredictor::predict_horizon(const Eigen::Ref<const Eigen::MatrixXd>&
   for (int stage = 0; stage < horizon_stages(); ++stage) advance_horizon(stage);
 }
 
-void ResidualPredictor::begin_horizon(const Eigen::Ref<const Eigen::MatrixXd>& u_guess) {
-  for (int l = 0; l < horizon_; ++l) features_.row(window_ - 1 + l).segment(layout_.u_column, nu_) = u_guess.col(l).transpose();
+void ResidualPredictor::row_jacobian(int j, Eigen::Ref<Eigen::MatrixXd> d_x, Eigen::Ref<Eigen::MatrixXd> d_u) {
+  const auto start = Clock::now();
+  model_->row_jacobian_into(features_.middleRows(j, window_), d_x, d_u);
+  model_seconds_ += std::chrono::duration<double>(Clock::now() - start).count();
 }
 
-int ResidualPredictor::advance_horizon(int stage) {
-  const int l = model_->predict_horizon_stage(stage, horizon_, features_, horizon_residuals_);
-  if (l >= 0 && l + 1 < horizon_) {
-    features_.row(window_ + l).segment(layout_.dx_column, nx_) = horizon_residuals_.col(l).transpose();
-  }
-  return l;
-}
-
-void ResidualPredictor::set_predicted_state(int l, const Eigen::Ref<const Eigen::VectorXd>& x) {
-  if (uses_state_ && l >= 1 && l < horizon_) features_.row(window_ - 1 + l).segment(layout_.x_column, nx_) = x.transpose();
-}
-
-void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& u_applied) {
-  features_.row(window_ - 1).segment(layout_.u_column, nu_) = u_applied.transpose();
+void ResidualPredictor::commit(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& dx,
+                               const Eigen::Ref<const Eigen::VectorXd>& u) {
+  set_current(x, dx);
+  features_.row(window_).segment(layout_.u_column, nu_) = u.transpose();
+  for (int r = 0; r < window_; ++r) features_.row(r) = features_.row(r + 1);
+  current_known_ = false;
 }
 
 }  // namespace lbmpc

@@ -44,11 +44,12 @@ struct RandomProblem {
     fill(cost.du_ref);
   }
 
-  // Stage-by-stage rollout of the linearized model for the increments dU: states x_1..x_H (nx x H).
-  Eigen::MatrixXd rollout(const Eigen::VectorXd& dU, Eigen::MatrixXd& tips) const {
+  // Stage-by-stage rollout of the linearized model for the increments dU from x_0 + deviation: states x_1..x_H
+  // (nx x H).
+  Eigen::MatrixXd rollout(const Eigen::VectorXd& dU, Eigen::MatrixXd& tips, const Eigen::VectorXd& deviation) const {
     Eigen::MatrixXd states(nx, H);
     tips.resize(2, H);
-    Eigen::VectorXd dx = Eigen::VectorXd::Zero(nx);
+    Eigen::VectorXd dx = deviation;
     Eigen::VectorXd u = lin.u_prev;
     for (int l = 0; l < H; ++l) {
       u += dU.segment(l * nu, nu);
@@ -60,9 +61,9 @@ struct RandomProblem {
     return states;
   }
 
-  double cost_of(const Eigen::VectorXd& dU) const {
+  double cost_of(const Eigen::VectorXd& dU, const Eigen::VectorXd& deviation) const {
     Eigen::MatrixXd tips;
-    const Eigen::MatrixXd states = rollout(dU, tips);
+    const Eigen::MatrixXd states = rollout(dU, tips, deviation);
     double J = 0.0;
     for (int l = 0; l < H; ++l) {
       const Eigen::Vector2d e = tips.col(l) - cost.tip_ref.col(l);
@@ -90,10 +91,12 @@ TEST(Condenser, CondensedPredictionEqualsStageRollout) {
   c.condense(p.lin, p.cost);
   for (unsigned trial = 0; trial < 5; ++trial) {
     const Eigen::VectorXd dU = random_vector(p.nu * p.H, 10 + trial);
+    // Trial 0 from x_0 itself, the others with the initial state moved.
+    const Eigen::VectorXd deviation = trial == 0 ? Eigen::VectorXd::Zero(p.nx) : random_vector(p.nx, 40 + trial);
     Eigen::MatrixXd tips_expected;
-    const Eigen::MatrixXd states_expected = p.rollout(dU, tips_expected);
+    const Eigen::MatrixXd states_expected = p.rollout(dU, tips_expected, deviation);
     Eigen::MatrixXd states(p.nx, p.H), tips(2, p.H);
-    c.predict(p.lin, dU, states, tips);
+    c.predict(p.lin, dU, deviation, states, tips);
     EXPECT_LE((states - states_expected).cwiseAbs().maxCoeff(), 1e-10);
     EXPECT_LE((tips - tips_expected).cwiseAbs().maxCoeff(), 1e-10);
   }
@@ -111,8 +114,14 @@ TEST(Condenser, SensitivityIsTheStageProductOfJacobians) {
         expected = p.lin.B.middleCols(j * p.nu, p.nu);
         for (int a = j + 1; a <= l; ++a) expected = p.lin.A.middleCols(a * p.nx, p.nx) * expected;
       }
-      EXPECT_LE((c.sensitivity().block(l * p.nx, j * p.nu, p.nx, p.nu) - expected).cwiseAbs().maxCoeff(), 1e-12);
+      EXPECT_LE((c.input_sensitivity().block(l * p.nx, j * p.nu, p.nx, p.nu) - expected).cwiseAbs().maxCoeff(), 1e-12);
     }
+  }
+  // d x_{l+1} / d x_0 = A_l .. A_0.
+  Eigen::MatrixXd expected = Eigen::MatrixXd::Identity(p.nx, p.nx);
+  for (int l = 0; l < p.H; ++l) {
+    expected = p.lin.A.middleCols(l * p.nx, p.nx) * expected;
+    EXPECT_LE((c.state_sensitivity().middleRows(l * p.nx, p.nx) - expected).cwiseAbs().maxCoeff(), 1e-12);
   }
 }
 
@@ -121,13 +130,23 @@ TEST(Condenser, QuadraticModelEqualsDirectCostEvaluation) {
   Condenser c(p.nx, p.nu, p.H);
   c.condense(p.lin, p.cost);
   EXPECT_LE((c.hessian() - c.hessian().transpose()).cwiseAbs().maxCoeff(), 1e-10);
+  const Eigen::VectorXd zero_deviation = Eigen::VectorXd::Zero(p.nx);
+  Eigen::VectorXd q(p.nu * p.H);
   for (unsigned trial = 0; trial < 5; ++trial) {
     const Eigen::VectorXd dU = random_vector(p.nu * p.H, 20 + trial);
     const double model = 0.5 * dU.dot(c.hessian() * dU) + c.gradient().dot(dU) + c.constant();
-    const double direct = p.cost_of(dU);
+    const double direct = p.cost_of(dU, zero_deviation);
     EXPECT_NEAR(model, direct, 1e-9 * std::abs(direct));
+    // The initial state moved: the gradient and the constant follow exactly (the model is linear in x_0 too).
+    const Eigen::VectorXd deviation = random_vector(p.nx, 50 + trial);
+    c.gradient_at(deviation, q);
+    const double moved = 0.5 * dU.dot(c.hessian() * dU) + q.dot(dU) + c.constant_at(deviation);
+    const double moved_direct = p.cost_of(dU, deviation);
+    EXPECT_NEAR(moved, moved_direct, 1e-9 * std::abs(moved_direct));
+    EXPECT_GT(std::abs(moved_direct - direct), 1e-3 * std::abs(direct));
   }
-  EXPECT_NEAR(c.constant(), p.cost_of(Eigen::VectorXd::Zero(p.nu * p.H)), 1e-9 * std::abs(c.constant()));
+  EXPECT_NEAR(c.constant(), p.cost_of(Eigen::VectorXd::Zero(p.nu * p.H), zero_deviation), 1e-9 * std::abs(c.constant()));
+  EXPECT_EQ(c.gradient_state_gain().rows(), p.nu * p.H);
 }
 
 TEST(Condenser, ConstraintRowsAreIncrementsAndCumulativeInputs) {

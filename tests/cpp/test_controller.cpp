@@ -59,7 +59,7 @@ TEST(ControllerModel, CondensedPredictionAgreesWithNonlinearRolloutToFirstOrder)
   for (double eps : {4.0, 2.0, 1.0, 0.5}) {
     const Eigen::VectorXd dU = base + eps * direction;
     Eigen::MatrixXd states(arm.nx(), H), tips(2, H), u(nu, H);
-    condenser.predict(lin, dU, states, tips);
+    condenser.predict(lin, dU, Eigen::VectorXd::Zero(arm.nx()), states, tips);
     condenser.inputs(lin.u_prev, dU, u);
     Eigen::VectorXd x = x0;
     double error = 0.0;

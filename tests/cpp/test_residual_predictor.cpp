@@ -1,4 +1,5 @@
-// The autoregressive residual predictor: which rows each window holds, and the fit checks of the model.
+// The autoregressive residual predictor: which rows each window holds (against windows built by hand), the
+// measured and the predicted current sample, the history after commit, and the fit checks of the model.
 #include <gtest/gtest.h>
 
 #include <initializer_list>
@@ -49,51 +50,109 @@ ResidualModelInfo info_for(const std::string& features, int nx, int nu, int wind
   return info;
 }
 
-TEST(ResidualPredictor, WindowsHoldHistoryThenPredictions) {
+/// The horizon of one sample built by hand, independently of the predictor: `rows` (p + H rows, the history and the
+/// current row filled in, the current row's residual too when `known`), the guessed inputs (nu x H) and, for the
+/// "state" features, the made-up step x_{j+1} = 0.5 x_j + gain u_j + dx_{j+1} from x_k (the current row's state
+/// when known). Calls predict(window) for the windows first .. H in order; returns the outputs (nx x (H + 1)).
+template <class Predict>
+Eigen::MatrixXd horizon_by_hand(Eigen::MatrixXd rows, const lbmpc::FeatureLayout& layout, int p, bool known,
+                                const Eigen::MatrixXd& u_guess, const Eigen::VectorXd& x_nominal, Predict predict) {
+  const int nx = layout.nx, H = static_cast<int>(u_guess.cols());
+  Eigen::MatrixXd outputs = Eigen::MatrixXd::Zero(nx, H + 1);
+  for (int l = 0; l < H; ++l) rows.row(p + l).segment(layout.u_column, layout.nu) = u_guess.col(l).transpose();
+  Eigen::VectorXd x = x_nominal;
+  for (int j = known ? 1 : 0; j <= H; ++j) {
+    outputs.col(j) = predict(Eigen::MatrixXd(rows.middleRows(j, p)));
+    if (j == 0) x += outputs.col(0);  // the predicted current state
+    if (j > 0) x = 0.5 * x + Eigen::MatrixXd::Constant(nx, layout.nu, 0.1) * u_guess.col(j - 1) + outputs.col(j);
+    if (j < H) {
+      rows.row(p + j).segment(layout.dx_column, nx) = outputs.col(j).transpose();
+      if (layout.has_state()) rows.row(p + j).segment(layout.x_column, nx) = x.transpose();
+    }
+  }
+  return outputs;
+}
+
+/// The predictor's horizon in the controller's order, with the same made-up step (state features: each finished
+/// window's state into its row before it is read). Returns residuals() (nx x (H + 1)).
+Eigen::MatrixXd horizon_by_predictor(ResidualPredictor& predictor, const Eigen::MatrixXd& u_guess,
+                                     const Eigen::VectorXd& x_nominal) {
+  const int nx = static_cast<int>(x_nominal.size());
+  Eigen::VectorXd x = x_nominal;
+  predictor.begin_horizon(u_guess);
+  int expected = predictor.first_window();
+  for (int stage = 0; stage < predictor.horizon_stages(); ++stage) {
+    const int j = predictor.advance_horizon(stage);
+    if (j < 0) continue;
+    EXPECT_EQ(j, expected++);
+    if (j == 0) x += predictor.residuals().col(0);
+    if (j > 0) x = 0.5 * x + Eigen::MatrixXd::Constant(nx, u_guess.rows(), 0.1) * u_guess.col(j - 1) + predictor.residuals().col(j);
+    predictor.set_predicted_state(j, x);
+  }
+  EXPECT_EQ(expected, static_cast<int>(u_guess.cols()) + 1);
+  return predictor.residuals();
+}
+
+Eigen::MatrixXd guessed_inputs(int nu, int H) {
+  Eigen::MatrixXd u_guess(nu, H);
+  for (int l = 0; l < H; ++l) u_guess.col(l) << 0.1 * l, -0.3 + 0.05 * l;
+  return u_guess;
+}
+
+TEST(ResidualPredictor, MeasuredThenPredictedSampleWindowsMatchWindowsBuiltByHand) {
   const int nx = 3, nu = 2, H = 4, p = 3;
+  const lbmpc::FeatureLayout layout = lbmpc::FeatureLayout::of("state", nx, nu);
   std::vector<Eigen::MatrixXd> seen;
   ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen), nx, nu, 0.01, H,
                               "abc", false);
   const Eigen::VectorXd x0 = values({1.0, 2.0, 3.0});
   const Eigen::Vector2d u_prev(0.5, -0.5);
   predictor.reset(x0, u_prev);
-
-  // Sample 0: measured x, dx; stages predict autoregressively.
-  const Eigen::VectorXd x = values({1.1, 2.1, 3.1}), dx = values({0.01, 0.02, 0.03});
-  predictor.begin_sample(x, dx, false);
-  Eigen::VectorXd out(nx);
-  std::vector<Eigen::VectorXd> predictions;
-  for (int l = 0; l < H; ++l) {
-    const Eigen::VectorXd x_l = x + Eigen::VectorXd::Constant(nx, l);
-    const Eigen::Vector2d u_l(l, -l);
-    predictor.predict_stage(l, x_l, u_l, out);
-    predictions.push_back(out);
-  }
-  ASSERT_EQ(seen.size(), static_cast<std::size_t>(H));
-  // Window 0: two rest rows [x0, 0, u_prev], then [x, dx, u_0].
-  Eigen::RowVectorXd rest(2 * nx + nu), now(2 * nx + nu);
+  const auto sum_of_last_row = [](const Eigen::MatrixXd& w) {
+    return Eigen::VectorXd::Constant(3, w.row(w.rows() - 1).sum()).eval();
+  };
+  Eigen::RowVectorXd rest(layout.width);
   rest << x0.transpose(), Eigen::RowVectorXd::Zero(nx), u_prev.transpose();
-  now << x.transpose(), dx.transpose(), 0.0, 0.0;
-  EXPECT_EQ(seen[0].row(0), rest);
-  EXPECT_EQ(seen[0].row(1), rest);
-  EXPECT_EQ(seen[0].row(2), now);
-  // Window 2 ends with the row of stage 2: predicted x, the prediction of stage 1 as dx, u_2.
-  Eigen::RowVectorXd stage2(2 * nx + nu);
-  stage2 << (x + Eigen::VectorXd::Constant(nx, 2.0)).transpose(), predictions[1].transpose(), 2.0, -2.0;
-  EXPECT_EQ(seen[2].row(2), stage2);
-  EXPECT_EQ(seen[2].row(1).segment(nx, nx), predictions[0].transpose());
 
-  // Commit the applied input; the next sample's history ends with the completed row of sample 0.
+  // Sample 0, measured: windows 1..H over [rest x p, [x, dx, u_0], ...].
+  const Eigen::VectorXd x = values({1.1, 2.1, 3.1}), dx = values({0.01, 0.02, 0.03});
+  predictor.set_current(x, dx);
+  ASSERT_TRUE(predictor.current_known());
+  Eigen::MatrixXd rows = rest.replicate(p + H, 1);
+  rows.row(p).head(2 * nx) << x.transpose(), dx.transpose();
+  const Eigen::MatrixXd u_guess = guessed_inputs(nu, H);
+  const Eigen::MatrixXd expected = horizon_by_hand(rows, layout, p, true, u_guess, x, sum_of_last_row);
+  const std::size_t before = seen.size();
+  const Eigen::MatrixXd got = horizon_by_predictor(predictor, u_guess, x);
+  ASSERT_EQ(seen.size() - before, static_cast<std::size_t>(H));
+  EXPECT_EQ(got.rightCols(H), expected.rightCols(H));
+  Eigen::RowVectorXd now(layout.width);
+  now << x.transpose(), dx.transpose(), u_guess.col(0).transpose();
+  EXPECT_EQ(seen[before].row(0), rest);
+  EXPECT_EQ(seen[before].row(p - 1), now);
+  EXPECT_TRUE(predictor.residuals_finite());
+
+  // Finish sample 0 with the applied input: sample 1 is predicted, window 0 reads the finished history only.
   const Eigen::Vector2d applied(0.7, -0.2);
-  predictor.commit(applied);
-  const Eigen::VectorXd x1 = values({1.2, 2.2, 3.2}), dx1 = values({-0.01, 0.0, 0.01});
-  predictor.begin_sample(x1, dx1, true);
-  predictor.predict_stage(0, x1, Eigen::Vector2d(0.0, 0.0), out);
-  Eigen::RowVectorXd completed(2 * nx + nu);
+  predictor.commit(x, dx, applied);
+  EXPECT_FALSE(predictor.current_known());
+  predictor.predict_current();
+  Eigen::RowVectorXd completed(layout.width);
   completed << x.transpose(), dx.transpose(), applied.transpose();
-  EXPECT_EQ(seen.back().row(0), rest);
-  EXPECT_EQ(seen.back().row(1), completed);
-  EXPECT_EQ(seen.back().row(2).head(2 * nx), (Eigen::RowVectorXd(2 * nx) << x1.transpose(), dx1.transpose()).finished());
+  rows = rest.replicate(p + H, 1);
+  rows.row(p - 1) = completed;
+  const Eigen::VectorXd x1_nominal = values({1.2, 2.2, 3.2});
+  const Eigen::MatrixXd expected1 = horizon_by_hand(rows, layout, p, false, u_guess, x1_nominal, sum_of_last_row);
+  seen.clear();
+  const Eigen::MatrixXd got1 = horizon_by_predictor(predictor, u_guess, x1_nominal);
+  ASSERT_EQ(seen.size(), static_cast<std::size_t>(H + 1));
+  EXPECT_EQ(got1, expected1);
+  EXPECT_EQ(seen[0].row(p - 1), completed);  // window 0 ends at sample 0
+  // Window 1 ends at sample 1: the predicted state x^_1 = nominal + window 0's residual, and that residual.
+  Eigen::RowVectorXd predicted1(layout.width);
+  predicted1 << (x1_nominal + expected1.col(0)).transpose(), expected1.col(0).transpose(), u_guess.col(0).transpose();
+  EXPECT_EQ(seen[1].row(p - 1), predicted1);
+  EXPECT_EQ(seen[1].row(p - 2), completed);
 }
 
 TEST(ResidualPredictor, PaperFeaturesAreResidualAndInput) {
@@ -102,11 +161,12 @@ TEST(ResidualPredictor, PaperFeaturesAreResidualAndInput) {
   ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen), nx, nu, 0.01, H,
                               "abc", false);
   predictor.reset(Eigen::Vector2d(5.0, 5.0), Eigen::Vector2d(1.0, 2.0));
-  predictor.begin_sample(Eigen::Vector2d(9.0, 9.0), Eigen::Vector2d(0.1, 0.2), false);
-  Eigen::VectorXd out(nx);
-  predictor.predict_stage(0, Eigen::Vector2d(9.0, 9.0), Eigen::Vector2d(3.0, 4.0), out);
+  predictor.set_current(Eigen::Vector2d(9.0, 9.0), Eigen::Vector2d(0.1, 0.2));
+  predictor.predict_horizon((Eigen::MatrixXd(2, 2) << 3.0, 0.0, 4.0, 0.0).finished());
   EXPECT_EQ(seen[0], (Eigen::MatrixXd(1, 4) << 0.1, 0.2, 3.0, 4.0).finished());
-  EXPECT_DOUBLE_EQ(out(0), 7.3);
+  EXPECT_DOUBLE_EQ(predictor.residuals()(0, 1), 7.3);
+  // Window 2 reads window 1's output as its residual.
+  EXPECT_EQ(seen[1], (Eigen::MatrixXd(1, 4) << 7.3, 7.3, 0.0, 0.0).finished());
 }
 
 TEST(ResidualPredictor, RejectsModelsThatDoNotFit) {
@@ -140,83 +200,33 @@ TEST(ResidualPredictor, RejectsModelsThatDoNotFit) {
   EXPECT_NO_THROW(ResidualPredictor(make(bad), nx, nu, 0.01, H, "abc", true));
 }
 
-}  // namespace
-
-TEST(ResidualPredictor, HorizonAtOnceEqualsStageByStage) {
+TEST(ResidualPredictor, PaperHorizonAtOnceMatchesWindowsBuiltByHand) {
   const int nx = 2, nu = 2, H = 5, p = 3;
-  std::vector<Eigen::MatrixXd> seen_stages, seen_horizon;
-  ResidualPredictor by_stage(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen_stages), nx, nu,
-                             0.01, H, "abc", false);
-  ResidualPredictor at_once(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen_horizon), nx, nu,
-                            0.01, H, "abc", false);
-  Eigen::MatrixXd u_guess(nu, H);
-  for (int l = 0; l < H; ++l) u_guess.col(l) << 0.1 * l, -0.3 + 0.05 * l;
-  for (ResidualPredictor* predictor : {&by_stage, &at_once}) {
-    predictor->reset(Eigen::Vector2d(1.0, 2.0), Eigen::Vector2d(0.2, -0.1));
-    predictor->begin_sample(Eigen::Vector2d(1.5, 2.5), Eigen::Vector2d(0.01, -0.02), false);
+  const lbmpc::FeatureLayout layout = lbmpc::FeatureLayout::of("paper", nx, nu);
+  std::vector<Eigen::MatrixXd> seen;
+  ResidualPredictor predictor(std::make_unique<RecordingModel>(info_for("paper", nx, nu, p), &seen), nx, nu, 0.01, H,
+                              "abc", false);
+  const auto model = [](const Eigen::MatrixXd& w) { return Eigen::VectorXd::Constant(2, w.row(w.rows() - 1).sum()).eval(); };
+  const Eigen::MatrixXd u_guess = guessed_inputs(nu, H);
+  predictor.reset(Eigen::Vector2d(1.0, 2.0), Eigen::Vector2d(0.2, -0.1));
+  for (const bool known : {true, false}) {
+    Eigen::MatrixXd rows = predictor.features();
+    if (known) {
+      predictor.set_current(Eigen::Vector2d(1.5, 2.5), Eigen::Vector2d(0.01, -0.02));
+      rows = predictor.features();
+    } else {
+      predictor.commit(Eigen::Vector2d(1.5, 2.5), Eigen::Vector2d(0.01, -0.02), Eigen::Vector2d(0.3, 0.4));
+      predictor.predict_current();
+      rows = predictor.features();
+    }
+    const Eigen::MatrixXd expected = horizon_by_hand(rows, layout, p, known, u_guess, Eigen::Vector2d::Zero(), model);
+    predictor.predict_horizon(u_guess);
+    const int first = known ? 1 : 0;
+    EXPECT_EQ(predictor.residuals().rightCols(H + 1 - first), expected.rightCols(H + 1 - first)) << "known " << known;
   }
-  Eigen::VectorXd out(nx);
-  Eigen::MatrixXd stage_outputs(nx, H);
-  for (int l = 0; l < H; ++l) {
-    by_stage.predict_stage(l, Eigen::Vector2d(9.0, 9.0), u_guess.col(l), out);
-    stage_outputs.col(l) = out;
-  }
-  at_once.predict_horizon(u_guess);
-  EXPECT_EQ(at_once.horizon_residuals(), stage_outputs);
-  ASSERT_EQ(seen_horizon.size(), seen_stages.size());
-  for (std::size_t i = 0; i < seen_stages.size(); ++i) EXPECT_EQ(seen_horizon[i], seen_stages[i]) << "window " << i;
-  // The predictions feed the next windows: the residual column of window 2's last row is stage 1's output.
-  EXPECT_EQ(seen_horizon[2].row(p - 1).head(nx), stage_outputs.col(1).transpose());
 }
 
-// The horizon of the "state" features stage by stage (the controller's order: a window's residual, then the next
-// predicted state into its row) against predict_stage, with a made-up linear step x_{l+1} = 0.5 x_l + B u_l + dx_l.
-// Returns the residuals of both flows (nx x H each).
-std::pair<Eigen::MatrixXd, Eigen::MatrixXd> state_feature_horizons(ResidualPredictor& by_stage,
-                                                                   ResidualPredictor& by_wave, int nx, int H) {
-  const int nu = 2;
-  Eigen::MatrixXd u_guess(nu, H), gain = Eigen::MatrixXd::Constant(nx, nu, 0.1);
-  for (int l = 0; l < H; ++l) u_guess.col(l) << 0.1 * l, -0.3 + 0.05 * l;
-  const Eigen::VectorXd x0 = Eigen::VectorXd::LinSpaced(nx, 0.5, 1.5);
-  for (ResidualPredictor* predictor : {&by_stage, &by_wave}) {
-    predictor->reset(x0, Eigen::Vector2d(0.2, -0.1));
-    predictor->begin_sample(x0 * 1.1, Eigen::VectorXd::Constant(nx, 0.01), true);
-  }
-  Eigen::MatrixXd stage_outputs(nx, H);
-  Eigen::VectorXd x = x0 * 1.1, out(nx);
-  for (int l = 0; l < H; ++l) {
-    by_stage.predict_stage(l, x, u_guess.col(l), out);
-    stage_outputs.col(l) = out;
-    x = 0.5 * x + gain * u_guess.col(l) + out;
-  }
-  by_wave.begin_horizon(u_guess);
-  x = x0 * 1.1;
-  int finished = 0;
-  for (int stage = 0; stage < by_wave.horizon_stages(); ++stage) {
-    const int l = by_wave.advance_horizon(stage);
-    if (l < 0) continue;
-    EXPECT_EQ(l, finished++);
-    x = 0.5 * x + gain * u_guess.col(l) + by_wave.horizon_residuals().col(l);
-    by_wave.set_predicted_state(l + 1, x);
-  }
-  EXPECT_EQ(finished, H);
-  return {stage_outputs, by_wave.horizon_residuals()};
-}
-
-TEST(ResidualPredictor, StateFeatureStagesEqualStageByStage) {
-  const int nx = 2, nu = 2, H = 6, p = 3;
-  std::vector<Eigen::MatrixXd> seen_stages, seen_wave;
-  ResidualPredictor by_stage(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen_stages), nx, nu,
-                             0.01, H, "abc", false);
-  ResidualPredictor by_wave(std::make_unique<RecordingModel>(info_for("state", nx, nu, p), &seen_wave), nx, nu, 0.01,
-                            H, "abc", false);
-  const auto [expected, got] = state_feature_horizons(by_stage, by_wave, nx, H);
-  EXPECT_EQ(got, expected);
-  ASSERT_EQ(seen_wave.size(), seen_stages.size());
-  for (std::size_t i = 0; i < seen_stages.size(); ++i) EXPECT_EQ(seen_wave[i], seen_stages[i]) << "window " << i;
-}
-
-TEST(ResidualPredictor, StateFeatureWavefrontOfALargeLstmEqualsStageByStage) {
+TEST(ResidualPredictor, StateFeatureWavefrontOfALargeLstmMatchesWindowsBuiltByHand) {
   const int nx = 4, nu = 2, H = 10;
   lbmpc::LstmMetadata meta;
   meta.feature_set = "state";
@@ -227,9 +237,18 @@ TEST(ResidualPredictor, StateFeatureWavefrontOfALargeLstmEqualsStageByStage) {
   meta.nominal_fingerprint = "abc";
   const lbmpc::Lstm lstm = lbmpc::Lstm::random(meta, 9, 0.1);
   ASSERT_TRUE(lstm.uses_wavefront());
-  ResidualPredictor by_stage(std::make_unique<lbmpc::LstmResidualModel>(lstm), nx, nu, 0.01, H, "abc", false);
-  ResidualPredictor by_wave(std::make_unique<lbmpc::LstmResidualModel>(lstm), nx, nu, 0.01, H, "abc", false);
-  const auto [expected, got] = state_feature_horizons(by_stage, by_wave, nx, H);
+  const lbmpc::FeatureLayout layout = lbmpc::FeatureLayout::of("state", nx, nu);
+  ResidualPredictor predictor(std::make_unique<lbmpc::LstmResidualModel>(lstm), nx, nu, 0.01, H, "abc", false);
+  lbmpc::Lstm reference = lstm;  // window by window through predict()
+  const auto model = [&](const Eigen::MatrixXd& w) { return reference.predict(w); };
+  const Eigen::VectorXd x0 = Eigen::VectorXd::LinSpaced(nx, 0.5, 1.5);
+  const Eigen::MatrixXd u_guess = guessed_inputs(nu, H);
+  predictor.reset(x0, Eigen::Vector2d(0.2, -0.1));
+  predictor.commit(x0 * 1.1, Eigen::VectorXd::Constant(nx, 0.01), Eigen::Vector2d(0.3, -0.2));
+  predictor.predict_current();
+  const Eigen::MatrixXd expected =
+      horizon_by_hand(predictor.features(), layout, meta.window, false, u_guess, x0 * 1.2, model);
+  const Eigen::MatrixXd got = horizon_by_predictor(predictor, u_guess, x0 * 1.2);
   EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), 2e-5 * expected.cwiseAbs().maxCoeff());
   EXPECT_GT(expected.cwiseAbs().maxCoeff(), 1e-3);
 }
@@ -242,3 +261,5 @@ TEST(ResidualPredictor, HorizonAtOnceRejectsStateFeatures) {
   predictor.reset(Eigen::Vector2d(1.0, 2.0), Eigen::Vector2d(0.0, 0.0));
   EXPECT_THROW(predictor.predict_horizon(Eigen::MatrixXd::Zero(nu, H)), std::logic_error);
 }
+
+}  // namespace

@@ -38,9 +38,11 @@ struct CondenserCost {
 };
 
 /// Condensing of the linearized prediction into a dense QP in dU = [du_0 .. du_{H-1}] (n = nu H variables):
-///   minimize 1/2 dU' P dU + q' dU   subject to   lower <= [I; G] dU <= upper,
-/// with u_l = u_prev + sum_{j<=l} du_j (u = u_prev + G dU, G lower block-triangular of identities).
-/// P is the Gauss-Newton Hessian of J; 1/2 dU' P dU + q' dU + constant() equals J of the linearized model.
+///   minimize 1/2 dU' P dU + q(d)' dU   subject to   lower <= [I; G] dU <= upper,
+/// with u_l = u_prev + sum_{j<=l} du_j (u = u_prev + G dU, G lower block-triangular of identities), and d the
+/// deviation of the initial state from the linearization's x_0 (lin.states.col(0)): q(d) = q + Q_x d, first order
+/// through the state sensitivities x_l = .. + (A_{l-1} .. A_0) d (the real-time iteration's feedback).
+/// P is the Gauss-Newton Hessian of J; 1/2 dU' P dU + q(d)' dU + constant(d) equals J of the linearized model.
 /// All memory is laid out in the constructor; condense() does not allocate. O(H^2 nx^2 nu) per condense().
 class Condenser {
  public:
@@ -52,36 +54,47 @@ class Condenser {
   int n_variables() const { return nu_ * horizon_; }
   int n_constraints() const { return 2 * nu_ * horizon_; }
 
-  /// Builds P, q, constant() and the sensitivities from the linearization and the cost.
+  /// Builds P, q, Q_x, constant() and the sensitivities from the linearization and the cost.
   void condense(const LinearizedPrediction& lin, const CondenserCost& cost);
   /// Bounds of the rows [I; G]: |du_l| <= du_max and |u_prev + sum du| <= u_max, per joint (nu each, > 0).
   void set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev, const Eigen::Ref<const Eigen::VectorXd>& u_max,
                   const Eigen::Ref<const Eigen::VectorXd>& du_max);
 
   const Eigen::MatrixXd& hessian() const { return P_; }  ///< P, n x n, symmetric (both triangles filled)
-  const Eigen::VectorXd& gradient() const { return q_; }  ///< q, n
-  double constant() const { return constant_; }           ///< J of the linearized model at dU = 0
+  const Eigen::VectorXd& gradient() const { return q_; }  ///< q = q(0), n
+  const Eigen::MatrixXd& gradient_state_gain() const { return q_state_gain_; }  ///< Q_x = d q / d x_0, n x nx
+  /// q(d) = q + Q_x d into `out` (n), for the deviation d (nx) of the initial state.
+  void gradient_at(const Eigen::Ref<const Eigen::VectorXd>& deviation, Eigen::Ref<Eigen::VectorXd> out) const;
+  double constant() const { return constant_; }  ///< J of the linearized model at dU = 0 (d = 0)
+  /// J of the linearized model at dU = 0 with the initial state deviating by d (nx).
+  double constant_at(const Eigen::Ref<const Eigen::VectorXd>& deviation) const;
   const Eigen::MatrixXd& constraint_matrix() const { return constraints_; }  ///< [I; G], 2n x n, constant
   const Eigen::VectorXd& lower() const { return lower_; }  ///< 2n
   const Eigen::VectorXd& upper() const { return upper_; }  ///< 2n
-  /// d x_{l} / d u_j of the linearized model, (nx H) x (nu H): row block l-1 = x_l, column block j = u_j.
-  const Eigen::MatrixXd& sensitivity() const { return sensitivity_; }
+  /// d x_l / d u_j of the linearized model, (nx H) x (nu H): row block l-1 = x_l, column block j = u_j.
+  auto input_sensitivity() const { return sensitivity_.rightCols(nu_ * horizon_); }
+  /// d x_l / d x_0 = A_{l-1} .. A_0, (nx H) x nx: row block l-1 = x_l.
+  auto state_sensitivity() const { return sensitivity_.leftCols(nx_); }
 
-  /// Predicted states x_1..x_H (nx x H) and tips (2 x H) of the linearized model for the increments dU.
+  /// Predicted states x_1..x_H (nx x H) and tips (2 x H) of the linearized model for the increments dU and the
+  /// initial-state deviation d (nx).
   void predict(const LinearizedPrediction& lin, const Eigen::Ref<const Eigen::VectorXd>& dU,
-               Eigen::Ref<Eigen::MatrixXd> states, Eigen::Ref<Eigen::MatrixXd> tips);
+               const Eigen::Ref<const Eigen::VectorXd>& deviation, Eigen::Ref<Eigen::MatrixXd> states,
+               Eigen::Ref<Eigen::MatrixXd> tips);
   /// Inputs u = u_prev + G dU as nu x H.
   void inputs(const Eigen::Ref<const Eigen::VectorXd>& u_prev, const Eigen::Ref<const Eigen::VectorXd>& dU,
               Eigen::Ref<Eigen::MatrixXd> u) const;
 
  private:
   int nx_, nu_, horizon_;
-  Eigen::MatrixXd sensitivity_;   // S
+  // The initial state is treated as nx more "inputs" in front of the nu H real ones: the state columns come out of
+  // the same recursions as the input columns.
+  Eigen::MatrixXd sensitivity_;    // [d x / d x_0, d x / d u]: (nx H) x (nx + n)
   Eigen::MatrixXd stage_hessian_;  // nx x (nx H): Hx_l for x_l, l = 1..H
   Eigen::MatrixXd stage_gradient_;  // nx x H: g_l
   Eigen::MatrixXd costate_;        // nx x H: backward sums for the gradient
-  Eigen::MatrixXd hessian_rows_, hessian_rows_next_;  // nx x n: backward sums M_i for one block row
-  Eigen::MatrixXd input_hessian_;  // S' Hx S in the inputs u, n x n
+  Eigen::MatrixXd hessian_rows_, hessian_rows_next_;  // nx x (nx + n): backward sums M_i for one block row
+  Eigen::MatrixXd input_hessian_;  // [S_u' Hx S_x, S_u' Hx S_u] in the inputs u, n x (nx + n)
   Eigen::VectorXd input_gradient_;  // S' g in the inputs u, n
   Eigen::VectorXd input_offset_;   // u_prev stacked - u_guess, n
   Eigen::VectorXd input_scratch_;  // n
@@ -90,7 +103,10 @@ class Condenser {
   Eigen::MatrixXd weighted_jacobian_;  // 2 x nx: Q C
   Eigen::MatrixXd P_;
   Eigen::VectorXd q_;
+  Eigen::MatrixXd q_state_gain_;   // n x nx
   double constant_ = 0.0;
+  Eigen::VectorXd constant_state_gradient_;  // nx: d constant / d x_0
+  Eigen::MatrixXd constant_state_hessian_;   // nx x nx: 1/2 d^2 constant / d x_0^2
   Eigen::MatrixXd constraints_;
   Eigen::VectorXd lower_, upper_;
 };

@@ -12,17 +12,20 @@ struct OsqpSettings {
   int max_iter = 4000;             ///< ADMM iteration limit, >= 1
   bool polish = false;             ///< solution polishing (allocates inside OSQP: off in the control loop)
   bool warm_start = true;          ///< start from the given / previous primal-dual point
-  double rho = 0.1;                ///< initial ADMM step, > 0
+  double rho = 0.05;               ///< initial ADMM step, > 0 (0.05: fewest iterations on the circle, H = 10..50)
   int adaptive_rho_interval = 100;  ///< fixed (deterministic) interval of rho updates, >= 0 (0: no adaptation)
   int check_termination = 5;       ///< check the residuals every this many iterations, >= 1
+  int scaling = 0;                 ///< Ruiz equilibration passes, >= 0 (each P update repeats them; 0: none)
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
   void validate() const;
 };
 
 /// One persistent OSQP workspace for a dense QP  min 1/2 x'Px + q'x  s.t.  l <= A x <= u  (n variables,
-/// m rows) whose A is constant and whose P is dense (upper triangle stored). Set up once in the constructor;
-/// solve() updates the values of P, q, l, u, (optionally) warm starts and solves without allocating.
+/// m rows) whose A is constant and whose P is dense (upper triangle stored). Set up once in the constructor; the
+/// data are updated in two parts so that the expensive one can run before the new q is known: set_hessian (OSQP
+/// refactors its KKT matrix) and set_bounds, then solve(q) (only the linear cost changes: ADMM iterations on the
+/// existing factorization). Nothing allocates after the constructor.
 class OsqpQp {
  public:
   /// constraint_matrix: A, m x n (its nonzero pattern is kept, values constant).
@@ -36,11 +39,18 @@ class OsqpQp {
   int n_variables() const { return n_; }
   int n_constraints() const { return m_; }
 
-  /// Primal (n) and dual (m) starting point for the next solve (used when settings.warm_start); applied after
-  /// the data update of solve(), since OSQP rescales its iterates when P changes.
+  /// Primal (n) and dual (m) starting point for the next solve (used when settings.warm_start); applied by solve(),
+  /// after the data updates (OSQP rescales its iterates when P changes).
   void warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& y);
-  /// Updates P (n x n symmetric, upper triangle read), q (n), l, u (m, l <= u) and solves.
-  /// Returns true if OSQP reports "solved" and the solution is finite.
+  /// New P (n x n symmetric, upper triangle read): re-equilibration (settings.scaling) and KKT refactorization.
+  /// Returns false if OSQP rejects it (the next solve() then fails).
+  bool set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P);
+  /// New bounds l, u (m, l <= u). Returns false if OSQP rejects them (the next solve() then fails).
+  bool set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
+  /// Updates q (n) and solves with the current P, bounds and warm start. Returns true if OSQP reports "solved" and
+  /// the solution is finite.
+  bool solve(const Eigen::Ref<const Eigen::VectorXd>& q);
+  /// set_hessian, set_bounds and solve(q) in one call.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
 
@@ -58,7 +68,8 @@ class OsqpQp {
   struct Workspace;  // holds the OSQP C workspace (osqp.h)
   Workspace* work_ = nullptr;
   bool solved_ = false;
-  int update_error_ = 0;
+  bool hessian_rejected_ = false, bounds_rejected_ = false;
+  int update_error_ = 0;  // of the last solve: 1 data rejected (P, bounds or q)
   std::vector<double> P_values_;  // CSC values of the upper triangle, column by column
   Eigen::VectorXd warm_x_, warm_y_;
   bool has_warm_start_ = false;

@@ -65,9 +65,10 @@ void rk4_integrate_linearized(const RhsLinearized& rhs_linearized, const Eigen::
       stage_x.diagonal().array() += 1.0;
       stage_u = a * slope_u;
       rhs_linearized(stage, u, slope, f_x, f_u);
-      slope_x.noalias() = f_x * stage_x;
+      // lazyProduct: Eigen would run these small fixed-size products as blocked GEMM.
+      slope_x.noalias() = f_x.lazyProduct(stage_x);
       slope_u = f_u;
-      slope_u.noalias() += f_x * stage_u;
+      slope_u.noalias() += f_x.lazyProduct(stage_u);
       slope_sum += sum_weight[c] * slope;
       slope_sum_x += sum_weight[c] * slope_x;
       slope_sum_u += sum_weight[c] * slope_u;
@@ -76,8 +77,10 @@ void rk4_integrate_linearized(const RhsLinearized& rhs_linearized, const Eigen::
     // One step: x+ = x + h/6 sum; its Jacobians compose with those of the earlier substeps.
     step_x = (h / 6.0) * slope_sum_x;
     step_x.diagonal().array() += 1.0;
-    B = step_x * B + (h / 6.0) * slope_sum_u;
-    A = step_x * A;
+    slope_x.noalias() = step_x.lazyProduct(A);
+    A = slope_x;
+    slope_u.noalias() = step_x.lazyProduct(B);
+    B = slope_u + (h / 6.0) * slope_sum_u;
   }
   x_next = state;
 }
