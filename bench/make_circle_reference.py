@@ -32,8 +32,14 @@ def main() -> None:
         raise SystemExit(f"feasible_reference did not converge ({feasible.iterations} iterations)")
     header = ",".join(["tip_x", "tip_y", *(f"x_{i}" for i in range(arm.nx)), "u_0", "u_1"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(out, np.column_stack([tips, feasible.states, feasible.inputs]), delimiter=",", header=header,
-               comments="", fmt="%.17g")
+    np.savetxt(
+        out,
+        np.column_stack([tips, feasible.states, feasible.inputs]),
+        delimiter=",",
+        header=header,
+        comments="",
+        fmt="%.17g",
+    )
     print(f"{out}: {len(tips)} samples, feasible tip RMSE {1e3 * feasible.tip_rmse:.3f} mm")
 
 

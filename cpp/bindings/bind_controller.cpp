@@ -216,6 +216,8 @@ void bind_controller(py::module_& m) {
           "order for x - x^_k (its gradient through the state sensitivities), solved, projected onto the exact bounds. "
           "RuntimeError if nothing is prepared; ValueError for a bad x (the preparation is kept).")
       .def_property_readonly("prepared", &Controller::prepared, "whether prepare() ran since the last feedback or reset")
+      .def("set_qp_iteration_limit", &Controller::set_qp_iteration_limit, py::arg("max_iter"),
+           "The QP's ADMM iteration limit (settings.max_iter at construction) from the next solve on, >= 1.")
       .def(
           "step",
           [](Controller& c, const py::object& x, const py::object& ref, const py::object& state_ref,

@@ -35,6 +35,20 @@ py::array_t<double> window_array(const Eigen::Ref<const Eigen::MatrixXd>& window
   return a;
 }
 
+/// A model's output as a (rows, cols) float64 matrix (cols < 0: a (rows,) vector) like to_matrix / to_vector, except
+/// that NaN and inf pass: the controller refuses a non-finite prediction itself (the nominal model for that sample),
+/// as for a C++ model.
+Eigen::MatrixXd model_output(const py::handle& value, const char* name, Eigen::Index rows, Eigen::Index cols) {
+  const DoubleArray a = to_double_array(value, name);
+  const bool vector = cols < 0;
+  if (a.ndim() != (vector ? 1 : 2) || a.shape(0) != rows || (!vector && a.shape(1) != cols)) {
+    if (vector) to_vector(value, name, rows);  // raises the shape error
+    to_matrix(value, name, rows, cols);
+  }
+  using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  return Eigen::Map<const RowMajor>(a.data(), rows, vector ? 1 : cols);
+}
+
 }  // namespace
 
 std::unique_ptr<ResidualModel> residual_model_from_python(const py::handle& object, int nu, const char* name) {
@@ -66,7 +80,7 @@ PythonResidualModel::~PythonResidualModel() {
 void PythonResidualModel::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window,
                                        Eigen::Ref<Eigen::VectorXd> out) {
   py::gil_scoped_acquire gil;
-  out = to_vector(model_.attr("predict")(window_array(window)), "residual model: predict(window)", info_.n_out);
+  out = model_output(model_.attr("predict")(window_array(window)), "residual model: predict(window)", info_.n_out, -1);
 }
 
 void PythonResidualModel::row_jacobian_into(const Eigen::Ref<const Eigen::MatrixXd>& window,
@@ -75,8 +89,8 @@ void PythonResidualModel::row_jacobian_into(const Eigen::Ref<const Eigen::Matrix
   const py::object result = model_.attr("row_jacobian")(window_array(window));
   const auto pair = result.cast<py::tuple>();
   if (pair.size() != 2) throw py::value_error("residual model: row_jacobian(window) must return (d_x, d_u)");
-  d_x = to_matrix(pair[0], "residual model: row_jacobian d_x", info_.n_out, info_.n_out);
-  d_u = to_matrix(pair[1], "residual model: row_jacobian d_u", info_.n_out, nu_);
+  d_x = model_output(pair[0], "residual model: row_jacobian d_x", info_.n_out, info_.n_out);
+  d_u = model_output(pair[1], "residual model: row_jacobian d_u", info_.n_out, nu_);
 }
 
 }  // namespace lbmpc::bindings

@@ -176,7 +176,9 @@ void Condenser::gradient_at(const Eigen::Ref<const Eigen::VectorXd>& deviation, 
 }
 
 double Condenser::constant_at(const Eigen::Ref<const Eigen::VectorXd>& deviation) const {
-  return constant_ + constant_state_gradient_.dot(deviation) + deviation.dot(constant_state_hessian_ * deviation);
+  // lazyProduct: evaluated inside the dot product, without a temporary.
+  return constant_ + constant_state_gradient_.dot(deviation) +
+         deviation.dot(constant_state_hessian_.lazyProduct(deviation));
 }
 
 void Condenser::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& u_prev,

@@ -561,6 +561,14 @@ void Controller::finish_sample(const Eigen::Ref<const Eigen::VectorXd>& x) {
   has_previous_ = true;
 }
 
+void Controller::set_qp_iteration_limit(int max_iter) {
+  if (max_iter < 1) {
+    throw std::invalid_argument("Controller.set_qp_iteration_limit: max_iter: expected >= 1, got " +
+                                std::to_string(max_iter));
+  }
+  qp_.set_max_iterations(max_iter);
+}
+
 QpSnapshot Controller::last_qp() const {
   QpSnapshot s;
   s.P = condenser_.hessian();

@@ -190,6 +190,11 @@ bool OsqpQp::solve(const Eigen::Ref<const Eigen::VectorXd>& q) {
   return solved_;
 }
 
+void OsqpQp::set_max_iterations(int max_iter) {
+  require(max_iter >= 1, "max_iter", ">= 1", max_iter);
+  osqp_update_max_iter(work_->osqp, max_iter);
+}
+
 int OsqpQp::status() const {
   if (update_error_ != 0) return OSQP_NON_CVX;
   return static_cast<int>(work_->osqp->info->status_val);

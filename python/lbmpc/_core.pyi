@@ -344,6 +344,13 @@ class MpcSettings:
     @allow_fingerprint_mismatch.setter
     def allow_fingerprint_mismatch(self, arg0: bool) -> None: ...
     @property
+    def brake_damping(self) -> NDArray[np.float64]:
+        """
+        D of the brake u = -D thetadot [N m s/rad], >= 0, applied once the shifted plan has run out
+        """
+    @brake_damping.setter
+    def brake_damping(self, arg1: ArrayLike) -> None: ...
+    @property
     def check_termination(self) -> int:
         """
         OSQP residual check interval, >= 1
@@ -435,12 +442,12 @@ class MpcSettings:
     @polish.setter
     def polish(self, arg1: bool) -> None: ...
     @property
-    def prefetch_working_set(self) -> bool:
+    def residual_jacobians(self) -> bool:
         """
-        after a residual model with the paper features ran, prefetch the controller's data into L2
+        add the residual model's row Jacobians (when it has row_jacobian) to the prediction's A_l, B_l
         """
-    @prefetch_working_set.setter
-    def prefetch_working_set(self, arg0: bool) -> None: ...
+    @residual_jacobians.setter
+    def residual_jacobians(self, arg0: bool) -> None: ...
     @property
     def rho(self) -> float:
         """
@@ -449,9 +456,16 @@ class MpcSettings:
     @rho.setter
     def rho(self, arg1: float) -> None: ...
     @property
+    def scaling(self) -> int:
+        """
+        OSQP Ruiz equilibration passes, >= 0
+        """
+    @scaling.setter
+    def scaling(self, arg1: int) -> None: ...
+    @property
     def sqp_iterations(self) -> int:
         """
-        linearize-condense-solve passes per step, >= 1
+        QP solves per sample, >= 1 (1: real-time iteration; more: Gauss-Newton iterations at the measured state inside feedback)
         """
     @sqp_iterations.setter
     def sqp_iterations(self, arg0: int) -> None: ...
@@ -506,6 +520,10 @@ class Controller:
         """
         residual: None (nominal MPC), an lbmpc.Lstm, or a Python object with feature_set, window, nx, dt, nominal_fingerprint and predict(window (p, n_in)) -> (nx,) (and optionally row_jacobian(window) -> (d_x, d_u)); a Python model takes the GIL at every prediction (experiments and tests, not real time).
         """
+    def feedback(self, x: ArrayLike) -> NDArray[np.float64]:
+        """
+        Input (2,) [N m] for the measured state x (nx,) of the prepared sample: the prepared QP corrected to first order for x - x^_k (its gradient through the state sensitivities), solved, projected onto the exact bounds. RuntimeError if nothing is prepared; ValueError for a bad x (the preparation is kept).
+        """
     def last_qp(
         self,
     ) -> tuple[
@@ -519,25 +537,38 @@ class Controller:
         """
         (P, q, A, l, u, solution) of the last QP: min 1/2 x'Px + q'x s.t. l <= A x <= u (dense numpy arrays).
         """
+    def prepare(self, ref: ArrayLike, state_ref: ArrayLike = None, input_ref: ArrayLike = None) -> None:
+        """
+        Preparation of the coming sample k before its state is measured (the real-time iteration's first phase): linearizes along the previous plan about the predicted state x^_k = f_nom(x_{k-1}, u_{k-1}) + r^_k (r^_k: the residual model's prediction of dx_k; after reset: x0), condenses and factorizes the QP. Same reference arguments as step. Then feedback(x) with the measured x_k.
+        """
     def reset(self, x0: ArrayLike, u_prev: ArrayLike) -> None:
         """
         Start a run at state x0 (nx,) with previous input u_prev (2,).
+        """
+    def set_qp_iteration_limit(self, max_iter: int) -> None:
+        """
+        The QP's ADMM iteration limit (settings.max_iter at construction) from the next solve on, >= 1.
         """
     def step(
         self, x: ArrayLike, ref: ArrayLike, state_ref: ArrayLike = None, input_ref: ArrayLike = None
     ) -> NDArray[np.float64]:
         """
-        Input (2,) [N m] for the measured state x (nx,); ref (H, 2): tip targets of samples k+1 .. k+H [m]; optionally a consistent reference: state_ref (H, nx), states of samples k+1 .. k+H, and input_ref (H, 2), inputs u_k .. u_{k+H-1} [N m] (see lbmpc.feasible_reference.feasible_reference).
+        Input (2,) [N m] for the measured state x (nx,): prepare linearized at x itself, then feedback(x). ref (H, 2): tip targets of samples k+1 .. k+H [m]; optionally a consistent reference: state_ref (H, nx), states of samples k+1 .. k+H, and input_ref (H, 2), inputs u_k .. u_{k+H-1} [N m] (see lbmpc.feasible_reference.feasible_reference).
         """
     @property
     def info(self) -> dict:
         """
-        dict: status, solved, fallback, solver_status, qp_iterations, riccati_iterations, cost, time_*_us (lstm, condense, qp, total), planned_u (H, 2), predicted_tip (H, 2)
+        dict of the last sample: status ('solved', 'fallback: ..' the shifted plan, 'brake: ..' the plan had run out, 'not solved: ..' a later SQP iteration failed), solved, fallback, braking, failed_samples (in a row), residual_rejected (a non-finite residual was replaced by the nominal prediction), solver_status, qp_iterations, riccati_iterations, terminal_lqr_converged, cost, time_*_us (prepare, feedback, total = prepare + feedback; lstm = the residual model only, condense, qp), planned_u (H, 2), predicted_tip (H, 2)
         """
     @property
     def nominal(self) -> FlexibleArm:
         """
         a copy of the nominal model
+        """
+    @property
+    def prepared(self) -> bool:
+        """
+        whether prepare() ran since the last feedback or reset
         """
     @property
     def settings(self) -> MpcSettings:

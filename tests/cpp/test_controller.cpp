@@ -1,5 +1,6 @@
 // The controller on the nominal arm: first-order agreement of the condensed model with the nonlinear rollout,
-// exact bounds in a saturating closed loop, the fallback on solver failure, bad input.
+// exact bounds in a saturating closed loop, the fallback and the brake on solver failure, prepare + feedback
+// against step, a residual model returning NaN, bad input.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -126,7 +127,7 @@ TEST(Controller, SaturatingClosedLoopKeepsEveryInputWithinTheExactBounds) {
   EXPECT_GT(saturated_du, 0) << "the reference must drive the increments into the du bound";
 }
 
-TEST(Controller, SolverFailureAppliesTheShiftedPlanWithinBounds) {
+TEST(Controller, SolverFailureAppliesTheShiftedPlanThenTheBrakeWithinBounds) {
   const FlexibleArm arm{ArmParams{}};
   MpcSettings settings;
   settings.osqp.max_iter = 1;
@@ -135,17 +136,123 @@ TEST(Controller, SolverFailureAppliesTheShiftedPlanWithinBounds) {
   Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
   Eigen::Vector2d u_prev(19.8, -19.9);
   controller.reset(x, u_prev);
-  for (int k = 0; k < 20; ++k) {
-    const Eigen::Vector2d u = controller.step(x, aggressive_window(k, settings.horizon));
+  const int H = settings.horizon, nq = arm.nq();
+  for (int k = 0; k < 3 * H; ++k) {
+    const Eigen::Vector2d u = controller.step(x, aggressive_window(k, H));
     EXPECT_TRUE(controller.info().fallback);
     EXPECT_FALSE(controller.info().solved);
+    EXPECT_EQ(controller.info().failed_samples, k + 1);
     EXPECT_STREQ(controller.info().solver_status_text, "maximum iterations reached");
     EXPECT_LE((u - u_prev).cwiseAbs().maxCoeff(), 1.0 + 1e-9);
     EXPECT_LE(u.cwiseAbs().maxCoeff(), 20.0 + 1e-9);
-    // The shifted plan of "hold u_prev" holds u_prev.
-    EXPECT_LE((u - u_prev).cwiseAbs().maxCoeff(), 1e-12);
+    if (k < H) {
+      // The shifted plan of "hold u_prev" holds u_prev for its H entries.
+      EXPECT_FALSE(controller.info().braking);
+      EXPECT_LE((u - u_prev).cwiseAbs().maxCoeff(), 1e-12);
+    } else {
+      // Then the brake -D thetadot, within the du bound.
+      EXPECT_TRUE(controller.info().braking);
+      const Eigen::Vector2d target = -settings.brake_damping.cwiseProduct(x.segment(nq, 2));
+      const Eigen::Vector2d expected = (u_prev + (target - u_prev).cwiseMax(-settings.du_max).cwiseMin(settings.du_max))
+                                           .cwiseMax(-settings.u_max)
+                                           .cwiseMin(settings.u_max);
+      EXPECT_LE((u - expected).cwiseAbs().maxCoeff(), 1e-12) << "k " << k;
+    }
     u_prev = u;
     x = arm.step(x, u, settings.dt);
+  }
+}
+
+// The feasible motion of ReproducesAFeasibleReferenceOnTheNominalPlant: inputs (steps + H) x 2, states and tips.
+struct Motion {
+  Eigen::MatrixXd inputs, states, tips;
+};
+
+Motion smooth_motion(const FlexibleArm& arm, int samples, double dt) {
+  Motion m{Eigen::MatrixXd(samples, 2), Eigen::MatrixXd(samples + 1, arm.nx()), Eigen::MatrixXd(samples + 1, 2)};
+  m.states.row(0).setZero();
+  for (int k = 0; k < samples; ++k) {
+    const double t = k * dt, ramp = 1.0 - std::cos(2.0 * t);
+    m.inputs.row(k) << 3.0 * ramp * std::sin(1.3 * t), -2.0 * ramp * std::cos(0.7 * t);
+    m.states.row(k + 1) = arm.step(m.states.row(k).transpose(), m.inputs.row(k).transpose(), dt).transpose();
+  }
+  for (int k = 0; k <= samples; ++k) m.tips.row(k) = arm.tip_position(m.states.row(k).transpose()).transpose();
+  return m;
+}
+
+TEST(Controller, PrepareAndFeedbackEqualStepWhenThePredictionIsExact) {
+  // On the nominal plant the predicted state is the measured one to the last bit: the first-order correction must
+  // vanish and prepare + feedback reproduce step exactly.
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.horizon = 12;
+  const int H = settings.horizon, steps = 150;
+  const Motion m = smooth_motion(arm, steps + H, settings.dt);
+  Controller by_step(arm, settings), by_phases(arm, settings);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx()), x_phases = x;
+  by_step.reset(x, Eigen::Vector2d::Zero());
+  by_phases.reset(x, Eigen::Vector2d::Zero());
+  for (int k = 0; k < steps; ++k) {
+    const Eigen::MatrixXd ref = m.tips.middleRows(k + 1, H), states = m.states.middleRows(k + 1, H);
+    const Eigen::MatrixXd inputs = m.inputs.middleRows(k, H);
+    const Eigen::Vector2d u = by_step.step(x, ref, states, inputs);
+    by_phases.prepare(ref, states, inputs);
+    EXPECT_TRUE(by_phases.prepared());
+    const Eigen::Vector2d u_phases = by_phases.feedback(x_phases);
+    ASSERT_EQ(u_phases, u) << "sample " << k;
+    ASSERT_EQ(by_phases.info().planned_u, by_step.info().planned_u) << "sample " << k;
+    EXPECT_GT(by_phases.info().time_prepare_us, 0.0);
+    EXPECT_GT(by_phases.info().time_feedback_us, 0.0);
+    x = arm.step(x, u, settings.dt);
+    x_phases = arm.step(x_phases, u_phases, settings.dt);
+  }
+  EXPECT_GT(x.head(2).norm(), 1e-2);
+}
+
+/// A residual model returning NaN (every prediction).
+class NanModel : public lbmpc::ResidualModel {
+ public:
+  explicit NanModel(const char* features) {
+    info_.feature_set = features;
+    info_.window = 3;
+    info_.n_in = lbmpc::FeatureLayout::of(features, 8, 2).width;
+    info_.n_out = 8;
+    info_.dt = 0.01;
+    info_.nominal_fingerprint = ArmParams{}.fingerprint();
+  }
+  const lbmpc::ResidualModelInfo& info() const override { return info_; }
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>&, Eigen::Ref<Eigen::VectorXd> out) override {
+    out.setConstant(NAN);
+  }
+
+ private:
+  lbmpc::ResidualModelInfo info_;
+};
+
+TEST(Controller, AResidualModelReturningNanIsNeverApplied) {
+  // Every prediction NaN: every sample falls back to the nominal prediction, the inputs are nominal MPC's.
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.horizon = 8;
+  for (const char* features : {"paper", "state"}) {
+    Controller with_model(arm, settings, std::make_unique<NanModel>(features)), nominal(arm, settings);
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
+    with_model.reset(x, Eigen::Vector2d::Zero());
+    nominal.reset(x, Eigen::Vector2d::Zero());
+    for (int k = 0; k < 30; ++k) {
+      const Eigen::MatrixXd ref = aggressive_window(k, settings.horizon);
+      Eigen::Vector2d u;
+      if (k % 2) {
+        u = with_model.step(x, ref);
+      } else {
+        with_model.prepare(ref);
+        u = with_model.feedback(x);
+      }
+      EXPECT_TRUE(with_model.info().residual_rejected);
+      ASSERT_EQ(u, nominal.step(x, ref)) << features << " sample " << k;
+      EXPECT_FALSE(nominal.info().residual_rejected);
+      x = arm.step(x, u, settings.dt);
+    }
   }
 }
 
@@ -227,6 +334,52 @@ TEST(Controller, RejectsBadInput) {
   Eigen::MatrixXd bad_inputs = inputs;
   bad_inputs(0, 1) = -INFINITY;
   EXPECT_THROW(controller.step(x, good_ref, states, bad_inputs), std::invalid_argument);
+
+  // The two phases: feedback needs a preparation; a bad measurement keeps it.
+  EXPECT_THROW(controller.feedback(x), std::logic_error);
+  controller.prepare(good_ref);
+  EXPECT_THROW(controller.feedback(x_bad), std::invalid_argument);
+  EXPECT_THROW(controller.feedback(Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  EXPECT_TRUE(controller.prepared());
+  EXPECT_NO_THROW(controller.feedback(x));
+  EXPECT_FALSE(controller.prepared());
+  EXPECT_THROW(controller.prepare(Eigen::MatrixXd::Zero(settings.horizon + 1, 2)), std::invalid_argument);
+  EXPECT_THROW(controller.set_qp_iteration_limit(0), std::invalid_argument);
+  Controller not_reset(arm, settings);
+  EXPECT_THROW(not_reset.prepare(good_ref), std::logic_error);
+  EXPECT_THROW(not_reset.feedback(x), std::logic_error);
+}
+
+TEST(MpcSettings, BadValuesRaiseNamingTheField) {
+  const auto expect_named = [](const MpcSettings& s, const std::string& field) {
+    try {
+      s.validate();
+      ADD_FAILURE() << "expected std::invalid_argument naming " << field;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  MpcSettings s;
+  s.brake_damping(1) = -1.0;
+  expect_named(s, "brake_damping[1]");
+  s = MpcSettings{};
+  s.sqp_iterations = 0;
+  expect_named(s, "sqp_iterations");
+  s = MpcSettings{};
+  s.modal_rate_weight = NAN;
+  expect_named(s, "modal_rate_weight");
+  s = MpcSettings{};
+  s.terminal_input_weight(0) = 0.0;
+  expect_named(s, "terminal_input_weight[0]");
+  s = MpcSettings{};
+  s.substeps = 0;
+  expect_named(s, "substeps");
+  s = MpcSettings{};
+  s.osqp.scaling = -1;
+  expect_named(s, "scaling");
+  s = MpcSettings{};
+  s.osqp.rho = 0.0;
+  expect_named(s, "rho");
 }
 
 }  // namespace

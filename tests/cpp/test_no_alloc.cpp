@@ -1,4 +1,4 @@
-// Controller::step must not allocate. Two independent detectors: Eigen's runtime malloc guard (this executable
+// Controller::prepare, feedback and step must not allocate. Two independent detectors: Eigen's runtime malloc guard (this executable
 // and its copy of the core are built with EIGEN_RUNTIME_NO_MALLOC, see eigen_malloc_guard.hpp), and a counting
 // malloc/calloc/realloc/aligned_alloc that sees every heap allocation, OSQP's C code included (not under ASan,
 // which owns malloc).
@@ -77,24 +77,34 @@ struct AllocationWatch {
   }
 };
 
-/// A residual model that does not allocate: dx = 1e-4 * (sum of the last window row) on every entry.
+/// A residual model that does not allocate: dx = 1e-4 * (sum of the last window row) on every entry, with its row
+/// Jacobians; every `nan_every`-th prediction is NaN (0: never).
 class SumModel : public lbmpc::ResidualModel {
  public:
-  SumModel(int nx, int nu) {
-    info_.feature_set = "paper";
+  SumModel(int nx, int nu, const char* features = "paper", int nan_every = 0) : nan_every_(nan_every) {
+    info_.feature_set = features;
     info_.window = 5;
-    info_.n_in = nx + nu;
+    info_.n_in = lbmpc::FeatureLayout::of(features, nx, nu).width;
     info_.n_out = nx;
     info_.dt = 0.01;
     info_.nominal_fingerprint = lbmpc::ArmParams{}.fingerprint();
   }
   const lbmpc::ResidualModelInfo& info() const override { return info_; }
   void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
-    out.setConstant(1e-4 * window.row(window.rows() - 1).sum());
+    ++calls_;
+    out.setConstant(nan_every_ > 0 && calls_ % nan_every_ == 0 ? NAN : 1e-4 * window.row(window.rows() - 1).sum());
+  }
+  bool has_row_jacobian() const override { return true; }
+  void row_jacobian_into(const Eigen::Ref<const Eigen::MatrixXd>&, Eigen::Ref<Eigen::MatrixXd> d_x,
+                         Eigen::Ref<Eigen::MatrixXd> d_u) override {
+    d_x.setConstant(info_.feature_set == "state" ? 1e-4 : 0.0);
+    d_u.setConstant(1e-4);
   }
 
  private:
   lbmpc::ResidualModelInfo info_;
+  int nan_every_;
+  long calls_ = 0;
 };
 
 void run_closed_loop_without_allocation(lbmpc::Controller& controller, int steps) {
@@ -117,13 +127,30 @@ void run_closed_loop_without_allocation(lbmpc::Controller& controller, int steps
       ref(l, 0) = 1.9 * std::cos(angle);
       ref(l, 1) = 1.9 * std::sin(angle);
     }
-    u = k % 2 ? controller.step(x, ref, state_ref, input_ref) : controller.step(x, ref);
+    // Samples alternate between step and prepare + feedback (the measured state off the prediction by 1e-4).
+    switch (k % 4) {
+      case 0:
+        u = controller.step(x, ref);
+        break;
+      case 1:
+        u = controller.step(x, ref, state_ref, input_ref);
+        break;
+      case 2:
+        controller.prepare(ref);
+        x.array() += 1e-4;
+        u = controller.feedback(x);
+        break;
+      default:
+        controller.prepare(ref, state_ref, input_ref);
+        u = controller.feedback(x);
+        break;
+    }
     arm.step_into(x, u, 0.01, 1, x_next, plant_ws);
     x.swap(x_next);
   }
   watch.stop(eigen, heap);
-  EXPECT_EQ(eigen, 0) << "Eigen heap allocations inside Controller::step";
-  EXPECT_EQ(heap, 0) << "heap allocations inside Controller::step";
+  EXPECT_EQ(eigen, 0) << "Eigen heap allocations inside Controller::prepare, feedback or step";
+  EXPECT_EQ(heap, 0) << "heap allocations inside Controller::prepare, feedback or step";
   EXPECT_TRUE(x.allFinite());
 }
 
@@ -158,6 +185,25 @@ TEST(NoAllocation, StepWithResidualModelAndSqpIterationsDoesNotAllocate) {
   run_closed_loop_without_allocation(controller, 100);
 }
 
+TEST(NoAllocation, EveryOptionOnDoesNotAllocate) {
+  // Residual Jacobians, SQP iterations, substeps, the modal weights, both feature sets; and models that return NaN
+  // now and then (the rejection path).
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  for (const char* features : {"paper", "state"}) {
+    for (int nan_every : {0, 7}) {
+      lbmpc::MpcSettings settings;
+      settings.horizon = 10;
+      settings.sqp_iterations = 2;
+      settings.substeps = 2;
+      settings.residual_jacobians = true;
+      settings.modal_weight = 1.0;
+      lbmpc::Controller controller(arm, settings, std::make_unique<SumModel>(arm.nx(), arm.nu(), features, nan_every));
+      run_closed_loop_without_allocation(controller, 40);
+      EXPECT_EQ(controller.info().residual_rejected, nan_every > 0);  // every 7th of >= 10 windows a sample: each rejected
+    }
+  }
+}
+
 TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   for (const char* features : {"paper", "state"}) {
@@ -176,12 +222,16 @@ TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
   }
 }
 
-TEST(NoAllocation, FallbackStepDoesNotAllocate) {
+TEST(NoAllocation, FallbackAndBrakeDoNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   lbmpc::MpcSettings settings;
+  settings.horizon = 10;
   settings.osqp.max_iter = 1;
+  settings.osqp.check_termination = 1;
+  settings.osqp.eps_abs = settings.osqp.eps_rel = 1e-12;
   lbmpc::Controller controller(arm, settings);
-  run_closed_loop_without_allocation(controller, 30);
+  run_closed_loop_without_allocation(controller, 30);  // 10 samples of the shifted plan, then the brake
+  EXPECT_TRUE(controller.info().braking);
 }
 
 }  // namespace

@@ -176,9 +176,13 @@ def test_info_reports_timings_and_costs(arm):
     info = controller.info
     assert info["status"] == "solved"
     assert info["qp_iterations"] >= 1 and info["riccati_iterations"] >= 1 and info["terminal_lqr_converged"]
-    for key in ("time_lstm_us", "time_condense_us", "time_qp_us", "time_total_us"):
+    times = ("time_lstm_us", "time_condense_us", "time_qp_us", "time_prepare_us", "time_feedback_us", "time_total_us")
+    for key in times:
         assert info[key] >= 0.0
     assert info["time_total_us"] >= info["time_condense_us"] + info["time_qp_us"]
+    assert info["time_total_us"] == pytest.approx(info["time_prepare_us"] + info["time_feedback_us"])
+    assert not info["fallback"] and not info["braking"] and info["failed_samples"] == 0
+    assert not info["residual_rejected"]
     P, q, _, _, _, x = controller.last_qp()
     assert info["cost"] >= 0.0 and np.isfinite(0.5 * x @ P @ x + q @ x)
 

@@ -147,6 +147,10 @@ class Controller {
                               const Eigen::Ref<const Eigen::MatrixXd>& state_ref,
                               const Eigen::Ref<const Eigen::MatrixXd>& input_ref);
 
+  /// Changes the QP's ADMM iteration limit (settings().osqp.max_iter at construction) from the next solve on, e.g.
+  /// to fit a deadline. max_iter >= 1 (std::invalid_argument naming it otherwise).
+  void set_qp_iteration_limit(int max_iter);
+
   const StepInfo& info() const { return info_; }
   /// Copy of the last QP, with the gradient q(d) of its last solve (allocates; not for the loop).
   QpSnapshot last_qp() const;

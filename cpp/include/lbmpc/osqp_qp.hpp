@@ -12,10 +12,12 @@ struct OsqpSettings {
   int max_iter = 4000;             ///< ADMM iteration limit, >= 1
   bool polish = false;             ///< solution polishing (allocates inside OSQP: off in the control loop)
   bool warm_start = true;          ///< start from the given / previous primal-dual point
-  double rho = 0.05;               ///< initial ADMM step, > 0 (0.05: fewest iterations on the circle, H = 10..50)
+  double rho = 0.05;               ///< initial ADMM step, > 0 (0.05: fewest iterations on the circle at H = 20)
   int adaptive_rho_interval = 100;  ///< fixed (deterministic) interval of rho updates, >= 0 (0: no adaptation)
   int check_termination = 5;       ///< check the residuals every this many iterations, >= 1
-  int scaling = 0;                 ///< Ruiz equilibration passes, >= 0 (each P update repeats them; 0: none)
+  /// Ruiz equilibration passes, >= 0, repeated at every P update. 2: after a 0.5 rad kick of the arm no QP fails
+  /// (22 of 400 samples fail without), for about 20 us more per update at H = 20 than 0 and 70 us less than 10.
+  int scaling = 2;
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
   void validate() const;
@@ -50,6 +52,8 @@ class OsqpQp {
   /// Updates q (n) and solves with the current P, bounds and warm start. Returns true if OSQP reports "solved" and
   /// the solution is finite.
   bool solve(const Eigen::Ref<const Eigen::VectorXd>& q);
+  /// The ADMM iteration limit of the next solves (>= 1; std::invalid_argument otherwise).
+  void set_max_iterations(int max_iter);
   /// set_hessian, set_bounds and solve(q) in one call.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
