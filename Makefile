@@ -79,8 +79,12 @@ lint: $(STAMPS)/python-deps
 	$(VENV)/bin/ruff format --check python tests bench scripts examples
 
 # ---- benchmarks (never part of the tests) -------------------------------------------------------
-bench: build
-	$(BUILD)/bench/step_latency
+bench: build $(BUILD)/bench/circle_reference.csv
+	$(BUILD)/bench/step_latency --reference $(BUILD)/bench/circle_reference.csv
+
+# The bench's task: the default circle and its feasible reference (computed once per build, about 5 s).
+$(BUILD)/bench/circle_reference.csv: bench/make_circle_reference.py $(BUILD)/.installed
+	$(VPY) bench/make_circle_reference.py $@
 
 bench-lstm: build
 	$(BUILD)/bench/lstm_latency && $(VPY) bench/lstm_vs_torch.py --build $(BUILD)

@@ -1,11 +1,68 @@
 #include "lbmpc/condenser.hpp"
 
 #include <stdexcept>
+#include <type_traits>
 #include <string>
 
 namespace lbmpc {
 
 namespace {
+
+/// f(std::integral_constant<int, nx>) for the arm's state sizes (6, 8, 10, 12), else with Eigen::Dynamic.
+template <class F>
+void with_state_size(int nx, F&& f) {
+  switch (nx) {
+    case 6:
+      return f(std::integral_constant<int, 6>{});
+    case 8:
+      return f(std::integral_constant<int, 8>{});
+    case 10:
+      return f(std::integral_constant<int, 10>{});
+    case 12:
+      return f(std::integral_constant<int, 12>{});
+    default:
+      return f(std::integral_constant<int, Eigen::Dynamic>{});
+  }
+}
+
+/// An nx x cols column block of a column-major matrix with `stride` rows, nx known at compile time or Dynamic.
+template <int NX>
+using Panel = Eigen::Map<Eigen::Matrix<double, NX, Eigen::Dynamic>, 0, Eigen::OuterStride<>>;
+template <int NX>
+using ConstPanel = Eigen::Map<const Eigen::Matrix<double, NX, Eigen::Dynamic>, 0, Eigen::OuterStride<>>;
+template <int NX>
+Panel<NX> panel(double* data, int nx, int cols, Eigen::Index stride) {
+  return Panel<NX>(data, nx, cols, Eigen::OuterStride<>(stride));
+}
+template <int NX>
+ConstPanel<NX> panel(const double* data, int nx, int cols, Eigen::Index stride) {
+  return ConstPanel<NX>(data, nx, cols, Eigen::OuterStride<>(stride));
+}
+/// An nx x nx block (a stage Jacobian or Hessian) of a matrix with nx rows.
+template <int NX>
+Eigen::Map<const Eigen::Matrix<double, NX, NX>> square(const double* data, int nx) {
+  return Eigen::Map<const Eigen::Matrix<double, NX, NX>>(data, nx, nx);
+}
+
+/// dst (+)= a b for a small nx x nx `a`: with nx fixed a coefficient-based product (inner loop unrolled, no
+/// packing), else Eigen's blocked product. Measured at nx = 8, H = 20: condense() 453k -> 240k instructions.
+template <int NX, class Dst, class A, class B>
+void multiply(Dst&& dst, const A& a, const B& b, bool add) {
+  if constexpr (NX == Eigen::Dynamic) {
+    if (add) {
+      dst.noalias() += a * b;
+    } else {
+      dst.noalias() = a * b;
+    }
+  } else {
+    if (add) {
+      dst.noalias() += a.lazyProduct(b);
+    } else {
+      dst.noalias() = a.lazyProduct(b);
+    }
+  }
+}
+
 void require_sizes(int nx, int nu, int horizon) {
   if (nx < 1 || nu < 1 || horizon < 1) {
     throw std::invalid_argument("Condenser: nx, nu and horizon must be >= 1, got nx=" + std::to_string(nx) +
@@ -46,8 +103,7 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
   stage_hessian_ = Eigen::MatrixXd::Zero(nx, nx * horizon);
   stage_gradient_ = Eigen::MatrixXd::Zero(nx, horizon);
   costate_ = Eigen::MatrixXd::Zero(nx, horizon);
-  hessian_rows_ = Eigen::MatrixXd::Zero(nx, nx + n);
-  hessian_rows_next_ = Eigen::MatrixXd::Zero(nx, nx + n);
+  for (Eigen::MatrixXd& rows : hessian_rows_) rows = Eigen::MatrixXd::Zero(nx, nx + n);
   input_hessian_ = Eigen::MatrixXd::Zero(n, nx + n);
   input_gradient_ = Eigen::VectorXd::Zero(n);
   input_offset_ = Eigen::VectorXd::Zero(n);
@@ -73,18 +129,7 @@ Condenser::Condenser(int nx, int nu, int horizon) : nx_(nx), nu_(nu), horizon_(h
 void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& cost) {
   const int nx = nx_, nu = nu_, H = horizon_, n = nu * H;
 
-  // Sensitivities of x_{l+1}: [S_x(l), S(l, 0..l)] with S_x(l) = A_l S_x(l-1) (S_x(0) = A_0), S(l, l) = B_l and
-  // S(l, j) = A_l S(l-1, j) for j < l: one product per stage over the state columns and the input columns j < l.
-  for (int l = 0; l < H; ++l) {
-    auto row = sensitivity_.middleRows(l * nx, nx);
-    if (l == 0) {
-      row.leftCols(nx) = lin.A.leftCols(nx);
-    } else {
-      row.leftCols(nx + l * nu).noalias() =
-          lin.A.middleCols(l * nx, nx) * sensitivity_.block((l - 1) * nx, 0, nx, nx + l * nu);
-    }
-    row.middleCols(nx + l * nu, nu) = lin.B.middleCols(l * nu, nu);
-  }
+  with_state_size(nx, [&](auto size) { propagate_sensitivities<decltype(size)::value>(lin); });
 
   // Stage Hessians and gradients of J in the state x_{l+1}, and J at the guess.
   double cost_at_guess = 0.0;
@@ -120,17 +165,7 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
     input_gradient_.segment(j * nu, nu).noalias() = lin.B.middleCols(j * nu, nu).transpose() * costate_.col(j);
   }
 
-  // Hessian in [x_0, u], block row i, the state columns and all input column blocks j <= i at once:
-  // [K_i, Hu(i, j)] = B_i' M_i, M_i = Hx_i [S_x(i), S(i, .)] + A_{i+1}' M_{i+1}, from i = H-1 down to 0.
-  // M_0's state columns are Lambda_0 = sum_l (A_1 .. A_l)' Hx_l S_x(l).
-  for (int i = H - 1; i >= 0; --i) {
-    const int cols = nx + (i + 1) * nu;
-    auto M = hessian_rows_.leftCols(cols);
-    M.noalias() = stage_hessian_.middleCols(i * nx, nx) * sensitivity_.block(i * nx, 0, nx, cols);
-    if (i + 1 < H) M.noalias() += lin.A.middleCols((i + 1) * nx, nx).transpose() * hessian_rows_next_.leftCols(cols);
-    input_hessian_.block(i * nu, 0, nu, cols).noalias() = lin.B.middleCols(i * nu, nu).transpose() * M;
-    hessian_rows_next_.leftCols(cols) = M;
-  }
+  with_state_size(nx, [&](auto size) { accumulate_hessian_rows<decltype(size)::value>(lin); });
   auto input_hessian = input_hessian_.rightCols(n);
   for (int j = 0; j < H; ++j) {
     for (int i = 0; i < j; ++i) {
@@ -147,7 +182,7 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
   // The initial state: J(d) = J + 2 (S_x' g + K' d0)' d + d' S_x' Hx S_x d at dU = 0.
   constant_state_gradient_.noalias() = 2.0 * lin.A.leftCols(nx).transpose() * costate_.col(0);
   constant_state_gradient_.noalias() += 2.0 * input_state_gain.transpose() * input_offset_;
-  constant_state_hessian_.noalias() = lin.A.leftCols(nx).transpose() * hessian_rows_next_.leftCols(nx);
+  constant_state_hessian_.noalias() = lin.A.leftCols(nx).transpose() * hessian_rows_[0].leftCols(nx);
 
   // q = 2 G' (gu + Hu d0) and Q_x = 2 G' K: suffix sums of the blocks.
   q_ = 2.0 * input_scratch_;
@@ -167,6 +202,46 @@ void Condenser::condense(const LinearizedPrediction& lin, const CondenserCost& c
   for (int l = 0; l < H; ++l) {
     q_.segment(l * nu, nu) -= 2.0 * cost.du_weight.cwiseProduct(cost.du_ref.col(l));
     constant_ += cost.du_ref.col(l).dot(cost.du_weight.cwiseProduct(cost.du_ref.col(l)));
+  }
+}
+
+template <int NX>
+void Condenser::propagate_sensitivities(const LinearizedPrediction& lin) {
+  // Sensitivities of x_{l+1}: [S_x(l), S(l, 0..l)] with S_x(l) = A_l S_x(l-1) (S_x(0) = A_0), S(l, l) = B_l and
+  // S(l, j) = A_l S(l-1, j) for j < l: one product per stage over the state columns and the input columns j < l.
+  const int nx = nx_, nu = nu_, H = horizon_;
+  const Eigen::Index stride = sensitivity_.rows();
+  for (int l = 0; l < H; ++l) {
+    auto row = sensitivity_.middleRows(l * nx, nx);
+    if (l == 0) {
+      row.leftCols(nx) = lin.A.leftCols(nx);
+    } else {
+      const auto A = square<NX>(lin.A.data() + l * nx * nx, nx);
+      const auto previous = panel<NX>(sensitivity_.data() + (l - 1) * nx, nx, nx + l * nu, stride);
+      multiply<NX>(panel<NX>(sensitivity_.data() + l * nx, nx, nx + l * nu, stride), A, previous, false);
+    }
+    row.middleCols(nx + l * nu, nu) = lin.B.middleCols(l * nu, nu);
+  }
+}
+
+template <int NX>
+void Condenser::accumulate_hessian_rows(const LinearizedPrediction& lin) {
+  // Hessian in [x_0, u], block row i, the state columns and all input column blocks j <= i at once:
+  // [K_i, Hu(i, j)] = B_i' M_i, M_i = Hx_i [S_x(i), S(i, .)] + A_{i+1}' M_{i+1}, from i = H-1 down to 0, M_i in
+  // hessian_rows_[i % 2]. M_0's state columns are Lambda_0 = sum_l (A_1 .. A_l)' Hx_l S_x(l).
+  const int nx = nx_, nu = nu_, H = horizon_;
+  const Eigen::Index stride = sensitivity_.rows();
+  for (int i = H - 1; i >= 0; --i) {
+    const int cols = nx + (i + 1) * nu;
+    auto M = panel<NX>(hessian_rows_[i % 2].data(), nx, cols, nx);
+    const auto Hx = square<NX>(stage_hessian_.data() + i * nx * nx, nx);
+    multiply<NX>(M, Hx, panel<NX>(sensitivity_.data() + i * nx, nx, cols, stride), false);
+    if (i + 1 < H) {
+      const auto A_next = square<NX>(lin.A.data() + (i + 1) * nx * nx, nx);
+      multiply<NX>(M, A_next.transpose(), panel<NX>(hessian_rows_[(i + 1) % 2].data(), nx, cols, nx), true);
+    }
+    const auto B = panel<NX>(lin.B.data() + i * nx * nu, nx, nu, nx);
+    multiply<NX>(input_hessian_.block(i * nu, 0, nu, cols), B.transpose(), M, false);
   }
 }
 

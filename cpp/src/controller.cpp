@@ -177,6 +177,7 @@ void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen:
   plan_entries_ = horizon_;
   failed_samples_ = 0;
   warm_dual_.setZero();
+  qp_.restart();  // a new run starts like a new controller (rho, OSQP's scaled data)
   nominal_next_ = x0;
   has_previous_ = false;
   is_reset_ = true;

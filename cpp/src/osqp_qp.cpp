@@ -3,6 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 extern "C" {
@@ -17,22 +18,20 @@ void require(bool ok, const char* name, const char* range, T value) {
   if (!ok) throw std::invalid_argument(std::string("OsqpSettings.") + name + ": expected " + range + ", got " + std::to_string(value));
 }
 
-/// Compressed-column storage owned by std::vectors, as an OSQP csc view.
-struct CscMatrix {
-  std::vector<c_float> values;
-  std::vector<c_int> row_index;
-  std::vector<c_int> column_start;
+/// An OSQP csc view of compressed-column arrays (OSQP's c_int is long long in this build: see cmake/osqp.cmake).
+csc csc_view(std::vector<double>& values, std::vector<long long>& row_index, std::vector<long long>& column_start,
+             c_int rows, c_int cols) {
+  static_assert(std::is_same_v<c_int, long long>, "OSQP built with DLONG (long long indices) expected");
   csc view{};
-  void finish(c_int rows, c_int cols) {
-    view.nzmax = static_cast<c_int>(values.size());
-    view.m = rows;
-    view.n = cols;
-    view.p = column_start.data();
-    view.i = row_index.data();
-    view.x = values.data();
-    view.nz = -1;
-  }
-};
+  view.nzmax = static_cast<c_int>(values.size());
+  view.m = rows;
+  view.n = cols;
+  view.p = column_start.data();
+  view.i = row_index.data();
+  view.x = values.data();
+  view.nz = -1;
+  return view;
+}
 }  // namespace
 
 struct OsqpQp::Workspace {
@@ -50,44 +49,43 @@ void OsqpSettings::validate() const {
 }
 
 OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings)
-    : n_(static_cast<int>(constraint_matrix.cols())), m_(static_cast<int>(constraint_matrix.rows())) {
-  settings.validate();
+    : n_(static_cast<int>(constraint_matrix.cols())), m_(static_cast<int>(constraint_matrix.rows())), settings_(settings) {
+  settings_.validate();
   if (n_ < 1 || m_ < 1) throw std::invalid_argument("OsqpQp: constraint_matrix must have at least one row and column");
-
-  // P: dense upper triangle with the identity as set-up values (replaced by every solve).
-  CscMatrix P;
-  P.column_start.push_back(0);
+  // P: the dense upper triangle, column by column; A: its nonzeros.
+  P_column_start_.push_back(0);
   for (int j = 0; j < n_; ++j) {
-    for (int i = 0; i <= j; ++i) {
-      P.row_index.push_back(i);
-      P.values.push_back(i == j ? 1.0 : 0.0);
-    }
-    P.column_start.push_back(static_cast<c_int>(P.values.size()));
+    for (int i = 0; i <= j; ++i) P_row_index_.push_back(i);
+    P_column_start_.push_back(static_cast<long long>(P_row_index_.size()));
   }
-  P.finish(n_, n_);
-  P_values_.assign(P.values.size(), 0.0);
-  warm_x_ = Eigen::VectorXd::Zero(n_);
-  warm_y_ = Eigen::VectorXd::Zero(m_);
-
-  CscMatrix A;
-  A.column_start.push_back(0);
+  P_values_.assign(P_row_index_.size(), 0.0);
+  A_column_start_.push_back(0);
   for (int j = 0; j < n_; ++j) {
     for (int i = 0; i < m_; ++i) {
       if (constraint_matrix(i, j) != 0.0) {
-        A.row_index.push_back(i);
-        A.values.push_back(constraint_matrix(i, j));
+        A_row_index_.push_back(i);
+        A_values_.push_back(constraint_matrix(i, j));
       }
     }
-    A.column_start.push_back(static_cast<c_int>(A.values.size()));
+    A_column_start_.push_back(static_cast<long long>(A_values_.size()));
   }
-  A.finish(m_, n_);
+  warm_x_ = Eigen::VectorXd::Zero(n_);
+  warm_y_ = Eigen::VectorXd::Zero(m_);
+  setup();
+}
 
+void OsqpQp::setup() {
+  // Set-up values: P = I (replaced by every set_hessian), no bounds.
+  std::vector<double> identity(P_values_.size(), 0.0);
+  for (int j = 0; j < n_; ++j) identity[static_cast<std::size_t>(P_column_start_[j + 1] - 1)] = 1.0;
+  csc P = csc_view(identity, P_row_index_, P_column_start_, n_, n_);
+  csc A = csc_view(A_values_, A_row_index_, A_column_start_, m_, n_);
   std::vector<c_float> q(n_, 0.0), l(m_, -OSQP_INFTY), u(m_, OSQP_INFTY);
   OSQPData data{};
   data.n = n_;
   data.m = m_;
-  data.P = &P.view;
-  data.A = &A.view;
+  data.P = &P;
+  data.A = &A;
   data.q = q.data();
   data.l = l.data();
   data.u = u.data();
@@ -95,22 +93,29 @@ OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const
   OSQPSettings s{};
   osqp_set_default_settings(&s);
   s.verbose = 0;
-  s.eps_abs = settings.eps_abs;
-  s.eps_rel = settings.eps_rel;
-  s.max_iter = settings.max_iter;
-  s.polish = settings.polish ? 1 : 0;
-  s.warm_start = settings.warm_start ? 1 : 0;
-  s.rho = settings.rho;
-  s.adaptive_rho = settings.adaptive_rho_interval > 0 ? 1 : 0;
-  s.adaptive_rho_interval = settings.adaptive_rho_interval;
-  s.check_termination = settings.check_termination;
-  s.scaling = settings.scaling;
+  s.eps_abs = settings_.eps_abs;
+  s.eps_rel = settings_.eps_rel;
+  s.max_iter = settings_.max_iter;
+  s.polish = settings_.polish ? 1 : 0;
+  s.warm_start = settings_.warm_start ? 1 : 0;
+  s.rho = settings_.rho;
+  s.adaptive_rho = settings_.adaptive_rho_interval > 0 ? 1 : 0;
+  s.adaptive_rho_interval = settings_.adaptive_rho_interval;
+  s.check_termination = settings_.check_termination;
+  s.scaling = settings_.scaling;
   work_ = new Workspace;
   const c_int flag = osqp_setup(&work_->osqp, &data, &s);
   if (flag != 0 || work_->osqp == nullptr) {
     release();
     throw std::runtime_error("OsqpQp: osqp_setup failed with error code " + std::to_string(flag));
   }
+  solved_ = hessian_rejected_ = bounds_rejected_ = has_warm_start_ = false;
+  update_error_ = 0;
+}
+
+void OsqpQp::restart() {
+  release();
+  setup();
 }
 
 OsqpQp::~OsqpQp() { release(); }
@@ -122,22 +127,30 @@ void OsqpQp::release() {
 }
 
 OsqpQp::OsqpQp(OsqpQp&& other) noexcept
-    : n_(other.n_), m_(other.m_), work_(std::exchange(other.work_, nullptr)), solved_(other.solved_),
-      hessian_rejected_(other.hessian_rejected_), bounds_rejected_(other.bounds_rejected_),
-      update_error_(other.update_error_), P_values_(std::move(other.P_values_)), warm_x_(std::move(other.warm_x_)),
-      warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
+    : n_(other.n_), m_(other.m_), settings_(other.settings_), work_(std::exchange(other.work_, nullptr)),
+      solved_(other.solved_), hessian_rejected_(other.hessian_rejected_), bounds_rejected_(other.bounds_rejected_),
+      update_error_(other.update_error_), P_values_(std::move(other.P_values_)), A_values_(std::move(other.A_values_)),
+      P_row_index_(std::move(other.P_row_index_)), P_column_start_(std::move(other.P_column_start_)),
+      A_row_index_(std::move(other.A_row_index_)), A_column_start_(std::move(other.A_column_start_)),
+      warm_x_(std::move(other.warm_x_)), warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
 
 OsqpQp& OsqpQp::operator=(OsqpQp&& other) noexcept {
   if (this != &other) {
     release();
     n_ = other.n_;
     m_ = other.m_;
+    settings_ = other.settings_;
     work_ = std::exchange(other.work_, nullptr);
     solved_ = other.solved_;
     hessian_rejected_ = other.hessian_rejected_;
     bounds_rejected_ = other.bounds_rejected_;
     update_error_ = other.update_error_;
     P_values_ = std::move(other.P_values_);
+    A_values_ = std::move(other.A_values_);
+    P_row_index_ = std::move(other.P_row_index_);
+    P_column_start_ = std::move(other.P_column_start_);
+    A_row_index_ = std::move(other.A_row_index_);
+    A_column_start_ = std::move(other.A_column_start_);
     warm_x_ = std::move(other.warm_x_);
     warm_y_ = std::move(other.warm_y_);
     has_warm_start_ = other.has_warm_start_;
@@ -161,7 +174,8 @@ bool OsqpQp::set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P) {
   for (int j = 0; j < n_; ++j) {
     for (int i = 0; i <= j; ++i) P_values_[k++] = P(i, j);
   }
-  hessian_rejected_ = osqp_update_P(work_->osqp, P_values_.data(), OSQP_NULL, 0) != 0;
+  hessian_rejected_ =
+      osqp_update_P_A(work_->osqp, P_values_.data(), OSQP_NULL, 0, A_values_.data(), OSQP_NULL, 0) != 0;
   return !hessian_rejected_;
 }
 

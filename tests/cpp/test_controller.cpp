@@ -163,6 +163,33 @@ TEST(Controller, SolverFailureAppliesTheShiftedPlanThenTheBrakeWithinBounds) {
   }
 }
 
+TEST(Controller, ResetStartsARunLikeANewController) {
+  // The saturating reference makes some QPs long enough for OSQP to adapt rho; reset must undo that and everything
+  // else a run leaves behind (plan, duals, residual history), so a second run repeats a new controller's inputs.
+  const FlexibleArm arm{ArmParams{}};
+  MpcSettings settings;
+  settings.horizon = 10;
+  settings.osqp.adaptive_rho_interval = 25;
+  const auto run = [&](Controller& c) {
+    Eigen::VectorXd x = Eigen::VectorXd::Zero(arm.nx());
+    c.reset(x, Eigen::Vector2d::Zero());
+    Eigen::MatrixXd inputs(2, 80);
+    int iterations = 0;
+    for (int k = 0; k < 80; ++k) {
+      c.prepare(aggressive_window(k, settings.horizon));
+      inputs.col(k) = c.feedback(x);
+      iterations = std::max(iterations, c.info().qp_iterations);
+      x = arm.step(x, inputs.col(k), settings.dt);
+    }
+    EXPECT_GT(iterations, 25);  // rho was adapted at least once
+    return inputs;
+  };
+  Controller used(arm, settings), fresh(arm, settings);
+  run(used);
+  const Eigen::MatrixXd second_run = run(used);
+  EXPECT_EQ(second_run, run(fresh));
+}
+
 // The feasible motion of ReproducesAFeasibleReferenceOnTheNominalPlant: inputs (steps + H) x 2, states and tips.
 struct Motion {
   Eigen::MatrixXd inputs, states, tips;

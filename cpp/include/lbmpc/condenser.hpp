@@ -86,6 +86,11 @@ class Condenser {
               Eigen::Ref<Eigen::MatrixXd> u) const;
 
  private:
+  template <int NX>
+  void propagate_sensitivities(const LinearizedPrediction& lin);  ///< sensitivity_ (NX: nx or Eigen::Dynamic)
+  template <int NX>
+  void accumulate_hessian_rows(const LinearizedPrediction& lin);  ///< input_hessian_'s lower block triangle
+
   int nx_, nu_, horizon_;
   // The initial state is treated as nx more "inputs" in front of the nu H real ones: the state columns come out of
   // the same recursions as the input columns.
@@ -93,7 +98,7 @@ class Condenser {
   Eigen::MatrixXd stage_hessian_;  // nx x (nx H): Hx_l for x_l, l = 1..H
   Eigen::MatrixXd stage_gradient_;  // nx x H: g_l
   Eigen::MatrixXd costate_;        // nx x H: backward sums for the gradient
-  Eigen::MatrixXd hessian_rows_, hessian_rows_next_;  // nx x (nx + n): backward sums M_i for one block row
+  Eigen::MatrixXd hessian_rows_[2];  // nx x (nx + n): backward sums M_i for one block row (i % 2)
   Eigen::MatrixXd input_hessian_;  // [S_u' Hx S_x, S_u' Hx S_u] in the inputs u, n x (nx + n)
   Eigen::VectorXd input_gradient_;  // S' g in the inputs u, n
   Eigen::VectorXd input_offset_;   // u_prev stacked - u_guess, n

@@ -118,7 +118,8 @@ class Controller {
   bool has_residual_model() const { return predictor_ != nullptr; }
 
   /// Starts a run at the state x0 (nx) with the previous input u_prev (2, within +-u_max): the plan becomes
-  /// "hold u_prev", the residual history is filled with rest rows, nothing is prepared.
+  /// "hold u_prev", the residual history is filled with rest rows, OSQP's workspace starts over (a run after reset
+  /// gives the same inputs as on a new controller, to the bit), nothing is prepared. Allocates (not for the loop).
   void reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev);
 
   /// Preparation of the coming sample k (see the class comment) for the tip reference ref (H x 2, row l: target of

@@ -24,13 +24,13 @@ struct OsqpSettings {
 };
 
 /// One persistent OSQP workspace for a dense QP  min 1/2 x'Px + q'x  s.t.  l <= A x <= u  (n variables,
-/// m rows) whose A is constant and whose P is dense (upper triangle stored). Set up once in the constructor; the
-/// data are updated in two parts so that the expensive one can run before the new q is known: set_hessian (OSQP
-/// refactors its KKT matrix) and set_bounds, then solve(q) (only the linear cost changes: ADMM iterations on the
-/// existing factorization). Nothing allocates after the constructor.
+/// m rows) whose A is constant and whose P is dense (upper triangle stored). Set up in the constructor; the data
+/// are updated in two parts so that the expensive one can run before q is known: set_hessian (re-equilibration and
+/// KKT refactorization) and set_bounds, then solve(q) (only the linear cost changes: ADMM iterations on the existing
+/// factorization). Nothing allocates after the constructor except restart().
 class OsqpQp {
  public:
-  /// constraint_matrix: A, m x n (its nonzero pattern is kept, values constant).
+  /// constraint_matrix: A, m x n (its nonzero pattern and values are kept).
   OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings);
   ~OsqpQp();
   OsqpQp(const OsqpQp&) = delete;
@@ -41,22 +41,27 @@ class OsqpQp {
   int n_variables() const { return n_; }
   int n_constraints() const { return m_; }
 
+  /// A new workspace as after construction: rho (which adaptive rho changes during long solves, for the next solves
+  /// too), the iteration limit, the stored data and their scaling start over, so the next solves repeat those of a
+  /// new OsqpQp bit for bit. Allocates (a new run, not the loop).
+  void restart();
   /// Primal (n) and dual (m) starting point for the next solve (used when settings.warm_start); applied by solve(),
   /// after the data updates (OSQP rescales its iterates when P changes).
   void warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& y);
-  /// New P (n x n symmetric, upper triangle read): re-equilibration (settings.scaling) and KKT refactorization.
-  /// Returns false if OSQP rejects it (the next solve() then fails).
+  /// New P (n x n symmetric, upper triangle read), with A's values given again (so that repeated re-equilibration
+  /// cannot drift them): re-equilibration (settings.scaling) and KKT refactorization. Returns false if OSQP rejects
+  /// it (the next solve() then fails).
   bool set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P);
   /// New bounds l, u (m, l <= u). Returns false if OSQP rejects them (the next solve() then fails).
   bool set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
   /// Updates q (n) and solves with the current P, bounds and warm start. Returns true if OSQP reports "solved" and
   /// the solution is finite.
   bool solve(const Eigen::Ref<const Eigen::VectorXd>& q);
-  /// The ADMM iteration limit of the next solves (>= 1; std::invalid_argument otherwise).
-  void set_max_iterations(int max_iter);
   /// set_hessian, set_bounds and solve(q) in one call.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
+  /// The ADMM iteration limit of the next solves (>= 1; std::invalid_argument otherwise).
+  void set_max_iterations(int max_iter);
 
   bool solved() const { return solved_; }
   int status() const;              ///< OSQP status_val (1 solved, -2 max iterations, ...)
@@ -67,14 +72,18 @@ class OsqpQp {
   Eigen::Map<const Eigen::VectorXd> dual() const;      ///< y, m
 
  private:
+  void setup();  ///< a workspace from the stored structure (P = I, q = 0, no bounds)
   void release();
   int n_ = 0, m_ = 0;
+  OsqpSettings settings_;
   struct Workspace;  // holds the OSQP C workspace (osqp.h)
   Workspace* work_ = nullptr;
   bool solved_ = false;
   bool hessian_rejected_ = false, bounds_rejected_ = false;
   int update_error_ = 0;  // of the last solve: 1 data rejected (P, bounds or q)
-  std::vector<double> P_values_;  // CSC values of the upper triangle, column by column
+  // Compressed-column storage of P's dense upper triangle and of A (OSQP copies them at setup).
+  std::vector<double> P_values_, A_values_;
+  std::vector<long long> P_row_index_, P_column_start_, A_row_index_, A_column_start_;
   Eigen::VectorXd warm_x_, warm_y_;
   bool has_warm_start_ = false;
 };
