@@ -6,7 +6,7 @@ paper's torque noise (variance 0.2, seed 0), H = 20, for nominal MPC and for LB-
 (lbmpc.learning.fit on the paper's excitation; --hidden, --epochs, --duration). Prints JSON: tip RMSE [mm] per
 controller and mode, the largest input difference between the modes [N m], QP failures, and the ratio.
 
-Usage: .venv/bin/python bench/rti_rmse.py [--hidden 16] [--epochs 2] [--duration 60] [--out DIR]
+Usage: .venv/bin/python bench/rti_rmse.py [--hidden 32] [--epochs 6] [--duration 150] [--out DIR]  (about 30 s)
 """
 
 from __future__ import annotations
@@ -54,9 +54,9 @@ def closed_loop(controller, reference, feasible, real_time_iteration: bool, labe
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hidden", type=int, default=16)
-    parser.add_argument("--epochs", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=60.0, help="training excitation [s]")
+    parser.add_argument("--hidden", type=int, default=32)
+    parser.add_argument("--epochs", type=int, default=6)
+    parser.add_argument("--duration", type=float, default=150.0, help="training excitation [s]")
     parser.add_argument("--out", type=Path, default=None, help="where the LSTM is written (default: a temp dir)")
     args = parser.parse_args()
 

@@ -110,6 +110,38 @@ TEST(OsqpQp, WarmStartAtTheSolutionConvergesFaster) {
   EXPECT_LT(qp.iterations(), cold);
 }
 
+TEST(OsqpQp, NewGradientOnThePreparedHessianEqualsAFullUpdateAndRestartRepeatsANewWorkspace) {
+  const int nu = 2, H = 6, n = nu * H, m = 2 * n;
+  const Eigen::MatrixXd A = increment_rows(nu, H);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Eigen::MatrixXd F(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) F(i, j) = normal(rng);
+  const Eigen::MatrixXd P = F * F.transpose() + Eigen::MatrixXd::Identity(n, n);
+  Eigen::VectorXd q1(n), q2(n);
+  for (int i = 0; i < n; ++i) {
+    q1(i) = 3.0 * normal(rng);
+    q2(i) = 3.0 * normal(rng);
+  }
+  const Eigen::VectorXd l = Eigen::VectorXd::Constant(m, -0.4), u = Eigen::VectorXd::Constant(m, 0.4);
+  OsqpSettings s = tight();
+  s.adaptive_rho_interval = 10;  // rho changes during the solves
+  OsqpQp prepared(A, s), fresh(A, s);
+  // Prepared once, solved for two gradients: the second solve equals a full update on a new workspace.
+  ASSERT_TRUE(prepared.set_hessian(P));
+  ASSERT_TRUE(prepared.set_bounds(l, u));
+  ASSERT_TRUE(prepared.solve(q1));
+  ASSERT_TRUE(prepared.solve(q2));
+  ASSERT_TRUE(fresh.solve(P, q2, l, u));
+  EXPECT_LE((prepared.solution() - fresh.solution()).cwiseAbs().maxCoeff(), 1e-7);
+  // After restart the same calls give the same iterates to the bit.
+  prepared.restart();
+  ASSERT_TRUE(prepared.solve(P, q2, l, u));
+  EXPECT_EQ(Eigen::VectorXd(prepared.solution()), Eigen::VectorXd(fresh.solution()));
+  EXPECT_EQ(prepared.iterations(), fresh.iterations());
+}
+
 TEST(OsqpSettings, RejectsBadValues) {
   OsqpSettings s;
   s.eps_abs = 0.0;
@@ -119,6 +151,9 @@ TEST(OsqpSettings, RejectsBadValues) {
   EXPECT_THROW(s.validate(), std::invalid_argument);
   s = OsqpSettings{};
   s.rho = -1.0;
+  EXPECT_THROW(s.validate(), std::invalid_argument);
+  s = OsqpSettings{};
+  s.scaling = -1;
   EXPECT_THROW(s.validate(), std::invalid_argument);
 }
 

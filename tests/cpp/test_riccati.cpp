@@ -56,6 +56,38 @@ TEST(Riccati, DoublingSolvesTheDiscreteRiccatiEquation) {
   EXPECT_LT(poles.cwiseAbs().maxCoeff(), 1.0);
 }
 
+TEST(Riccati, FixedSizePathOfTheArmsSizesSolvesTheEquation) {
+  // nx = 8, nu = 2 runs on fixed-size matrices: the residual check, and the runtime-sized path's P on the same
+  // system with a decoupled ninth state.
+  Eigen::MatrixXd A4, B4;
+  oscillator_system(A4, B4);
+  Eigen::MatrixXd A = Eigen::MatrixXd::Zero(8, 8), B = Eigen::MatrixXd::Zero(8, 2);
+  A.topLeftCorner(4, 4) = A4;
+  A.bottomRightCorner(4, 4) = A4;
+  A(5, 0) = 0.01;  // couple the copies
+  B.topRows(4) = B4;
+  B.bottomRows(4) = 0.5 * B4;
+  Eigen::VectorXd q(8);
+  q << 100.0, 1.0, 10.0, 0.5, 30.0, 2.0, 5.0, 1.0;
+  const Eigen::MatrixXd Q = q.asDiagonal();
+  const Eigen::MatrixXd R = Eigen::Vector2d(0.01, 0.02).asDiagonal();
+  lbmpc::RiccatiSolver fixed(8, 2), runtime(9, 2);
+  ASSERT_TRUE(fixed.fixed_size());
+  ASSERT_FALSE(runtime.fixed_size());
+  ASSERT_TRUE(fixed.solve(A, B, Q, R));
+  const Eigen::MatrixXd& P = fixed.solution();
+  EXPECT_LE(dare_residual(P, A, B, Q, R).norm(), 1e-8 * P.norm());
+  // The runtime-sized path on the same system with a decoupled ninth state (P's 8 x 8 block must agree).
+  Eigen::MatrixXd A9 = Eigen::MatrixXd::Zero(9, 9), B9 = Eigen::MatrixXd::Zero(9, 2), Q9 = Eigen::MatrixXd::Zero(9, 9);
+  A9.topLeftCorner(8, 8) = A;
+  A9(8, 8) = 0.5;
+  B9.topRows(8) = B;
+  Q9.topLeftCorner(8, 8) = Q;
+  Q9(8, 8) = 1.0;
+  ASSERT_TRUE(runtime.solve(A9, B9, Q9, R));
+  EXPECT_LE((runtime.solution().topLeftCorner(8, 8) - P).cwiseAbs().maxCoeff(), 1e-8 * P.cwiseAbs().maxCoeff());
+}
+
 TEST(Riccati, ReportsNonConvergenceForAnUnstabilizableSystem) {
   // An unstable mode the input cannot reach: no stabilizing solution.
   Eigen::MatrixXd A = Eigen::MatrixXd::Identity(2, 2) * 1.1;

@@ -147,3 +147,36 @@ def test_feedback_and_prepare_errors_and_state(arm):
         assert info[key] > 0.0
     assert info["time_total_us"] == pytest.approx(info["time_prepare_us"] + info["time_feedback_us"])
     assert info["time_lstm_us"] == 0.0  # no residual model
+
+
+def test_feedback_corrects_the_gradient_for_the_measured_deviation_to_first_order(arm, feasible):
+    # Three controllers with the same history; at sample k the state is moved by d off its prediction. feedback's
+    # gradient q(d) = q + Q_x d must be close to the gradient of a QP linearized at the moved state itself (step),
+    # far closer than the uncorrected q, and the error must shrink faster than d (second order plus the change of
+    # the Jacobians, which RTI keeps from the prediction).
+    settings = lbmpc.MpcSettings(horizon=10)
+    reference = circle_reference()
+    errors = []
+    for scale in (1e-3, 5e-4):
+        controllers = [lbmpc.Controller(nominal=arm, settings=settings) for _ in range(3)]
+        x = np.zeros(8)
+        for c in controllers:
+            c.reset(x, np.zeros(2))
+        for k in range(80):
+            args = (horizon_window(reference, k, 10), *feasible.window(k, 10))
+            if k < 79:
+                inputs = [c.step(x, *args) for c in controllers]  # all three, the same inputs
+                x = arm.step(x, inputs[0], 0.01)
+                continue
+            moved = x + scale * np.array([1.0, -1.0, 0.1, 0.1, 2.0, -2.0, 0.5, 0.5])
+            corrected, uncorrected, exact = controllers
+            corrected.prepare(*args)
+            corrected.feedback(moved)
+            uncorrected.prepare(*args)
+            uncorrected.feedback(x)  # the prediction itself: q(0)
+            exact.step(moved, *args)
+            q_corrected, q_uncorrected, q_exact = (c.last_qp()[1] for c in controllers)
+        error, change = np.abs(q_corrected - q_exact).max(), np.abs(q_uncorrected - q_exact).max()
+        assert error < 0.05 * change
+        errors.append(error)
+    assert errors[1] < 0.35 * errors[0]
