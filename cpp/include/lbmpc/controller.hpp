@@ -98,10 +98,17 @@ struct QpSnapshot {
 ///   model's history, the plan and the duals shift by one sample). With sqp_iterations > 1 the further QPs are
 ///   full Gauss-Newton iterations at the measured x_k inside feedback.
 /// step(x, ref, ..) is prepare linearized at the measured x itself (r_k = the measured residual, d = 0) followed by
-/// feedback(x): the controller before the split, to the last bit for identical arithmetic.
-/// If the first QP of a sample fails, the next entry of the last solved plan (shifted, projected) is applied; when
-/// its H entries are used up (H failed samples in a row, counted from reset when nothing was solved since), the
-/// brake u = -D thetadot (brake_damping) is approached within the du bound, which takes energy out of the arm.
+/// feedback(x): the controller before the split (on the 20 % plant with noise its inputs are within 2e-3 N m of the
+/// unsplit controller's of commit 94f4bcd, OSQP's tolerance with this rho and scaling; tip RMSE within 0.002 %).
+/// prepare + feedback equals step exactly when the prediction is exact
+/// (nominal MPC on the nominal plant); on the 20 % plant with torque noise over the default circle (H = 20, feasible
+/// reference) the inputs stay within 7e-4 N m of step's and the tip RMSE within 0.002 % for nominal MPC, within
+/// 0.18 N m and 0.3 % for LB-MPC with a 32-unit LSTM (bench/rti_rmse.py; tests/python/test_rti.py states 0.01 N m
+/// and 0.5 % for nominal MPC).
+/// If the first QP of a sample fails, the next entry of the last solved plan (shifted, projected) is applied; once
+/// that plan is used up (at the H-th failed sample in a row; after reset the "hold u_prev" plan covers H samples),
+/// the brake u = -D thetadot (brake_damping) is approached within the du bound, which takes energy out of the arm;
+/// the first solved QP ends it. The applied input is always within the exact bounds.
 /// A non-finite residual prediction is never used: that sample predicts with the nominal model.
 class Controller {
  public:
