@@ -3,6 +3,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 extern "C" {
@@ -17,22 +18,20 @@ void require(bool ok, const char* name, const char* range, T value) {
   if (!ok) throw std::invalid_argument(std::string("OsqpSettings.") + name + ": expected " + range + ", got " + std::to_string(value));
 }
 
-/// Compressed-column storage owned by std::vectors, as an OSQP csc view.
-struct CscMatrix {
-  std::vector<c_float> values;
-  std::vector<c_int> row_index;
-  std::vector<c_int> column_start;
+/// An OSQP csc view of compressed-column arrays (OSQP's c_int is long long in this build: see cmake/osqp.cmake).
+csc csc_view(std::vector<double>& values, std::vector<long long>& row_index, std::vector<long long>& column_start,
+             c_int rows, c_int cols) {
+  static_assert(std::is_same_v<c_int, long long>, "OSQP built with DLONG (long long indices) expected");
   csc view{};
-  void finish(c_int rows, c_int cols) {
-    view.nzmax = static_cast<c_int>(values.size());
-    view.m = rows;
-    view.n = cols;
-    view.p = column_start.data();
-    view.i = row_index.data();
-    view.x = values.data();
-    view.nz = -1;
-  }
-};
+  view.nzmax = static_cast<c_int>(values.size());
+  view.m = rows;
+  view.n = cols;
+  view.p = column_start.data();
+  view.i = row_index.data();
+  view.x = values.data();
+  view.nz = -1;
+  return view;
+}
 }  // namespace
 
 struct OsqpQp::Workspace {
@@ -46,47 +45,47 @@ void OsqpSettings::validate() const {
   require(rho > 0.0 && std::isfinite(rho), "rho", "a finite value > 0", rho);
   require(adaptive_rho_interval >= 0, "adaptive_rho_interval", ">= 0", adaptive_rho_interval);
   require(check_termination >= 1, "check_termination", ">= 1", check_termination);
+  require(scaling >= 0, "scaling", ">= 0", scaling);
 }
 
 OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings)
-    : n_(static_cast<int>(constraint_matrix.cols())), m_(static_cast<int>(constraint_matrix.rows())) {
-  settings.validate();
+    : n_(static_cast<int>(constraint_matrix.cols())), m_(static_cast<int>(constraint_matrix.rows())), settings_(settings) {
+  settings_.validate();
   if (n_ < 1 || m_ < 1) throw std::invalid_argument("OsqpQp: constraint_matrix must have at least one row and column");
-
-  // P: dense upper triangle with the identity as set-up values (replaced by every solve).
-  CscMatrix P;
-  P.column_start.push_back(0);
+  // P: the dense upper triangle, column by column; A: its nonzeros.
+  P_column_start_.push_back(0);
   for (int j = 0; j < n_; ++j) {
-    for (int i = 0; i <= j; ++i) {
-      P.row_index.push_back(i);
-      P.values.push_back(i == j ? 1.0 : 0.0);
-    }
-    P.column_start.push_back(static_cast<c_int>(P.values.size()));
+    for (int i = 0; i <= j; ++i) P_row_index_.push_back(i);
+    P_column_start_.push_back(static_cast<long long>(P_row_index_.size()));
   }
-  P.finish(n_, n_);
-  P_values_.assign(P.values.size(), 0.0);
-  warm_x_ = Eigen::VectorXd::Zero(n_);
-  warm_y_ = Eigen::VectorXd::Zero(m_);
-
-  CscMatrix A;
-  A.column_start.push_back(0);
+  P_values_.assign(P_row_index_.size(), 0.0);
+  A_column_start_.push_back(0);
   for (int j = 0; j < n_; ++j) {
     for (int i = 0; i < m_; ++i) {
       if (constraint_matrix(i, j) != 0.0) {
-        A.row_index.push_back(i);
-        A.values.push_back(constraint_matrix(i, j));
+        A_row_index_.push_back(i);
+        A_values_.push_back(constraint_matrix(i, j));
       }
     }
-    A.column_start.push_back(static_cast<c_int>(A.values.size()));
+    A_column_start_.push_back(static_cast<long long>(A_values_.size()));
   }
-  A.finish(m_, n_);
+  warm_x_ = Eigen::VectorXd::Zero(n_);
+  warm_y_ = Eigen::VectorXd::Zero(m_);
+  setup();
+}
 
+void OsqpQp::setup() {
+  // Set-up values: P = I (replaced by every set_hessian), no bounds.
+  std::vector<double> identity(P_values_.size(), 0.0);
+  for (int j = 0; j < n_; ++j) identity[static_cast<std::size_t>(P_column_start_[j + 1] - 1)] = 1.0;
+  csc P = csc_view(identity, P_row_index_, P_column_start_, n_, n_);
+  csc A = csc_view(A_values_, A_row_index_, A_column_start_, m_, n_);
   std::vector<c_float> q(n_, 0.0), l(m_, -OSQP_INFTY), u(m_, OSQP_INFTY);
   OSQPData data{};
   data.n = n_;
   data.m = m_;
-  data.P = &P.view;
-  data.A = &A.view;
+  data.P = &P;
+  data.A = &A;
   data.q = q.data();
   data.l = l.data();
   data.u = u.data();
@@ -94,21 +93,29 @@ OsqpQp::OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const
   OSQPSettings s{};
   osqp_set_default_settings(&s);
   s.verbose = 0;
-  s.eps_abs = settings.eps_abs;
-  s.eps_rel = settings.eps_rel;
-  s.max_iter = settings.max_iter;
-  s.polish = settings.polish ? 1 : 0;
-  s.warm_start = settings.warm_start ? 1 : 0;
-  s.rho = settings.rho;
-  s.adaptive_rho = settings.adaptive_rho_interval > 0 ? 1 : 0;
-  s.adaptive_rho_interval = settings.adaptive_rho_interval;
-  s.check_termination = settings.check_termination;
+  s.eps_abs = settings_.eps_abs;
+  s.eps_rel = settings_.eps_rel;
+  s.max_iter = settings_.max_iter;
+  s.polish = settings_.polish ? 1 : 0;
+  s.warm_start = settings_.warm_start ? 1 : 0;
+  s.rho = settings_.rho;
+  s.adaptive_rho = settings_.adaptive_rho_interval > 0 ? 1 : 0;
+  s.adaptive_rho_interval = settings_.adaptive_rho_interval;
+  s.check_termination = settings_.check_termination;
+  s.scaling = settings_.scaling;
   work_ = new Workspace;
   const c_int flag = osqp_setup(&work_->osqp, &data, &s);
   if (flag != 0 || work_->osqp == nullptr) {
     release();
     throw std::runtime_error("OsqpQp: osqp_setup failed with error code " + std::to_string(flag));
   }
+  solved_ = hessian_rejected_ = bounds_rejected_ = has_warm_start_ = false;
+  update_error_ = 0;
+}
+
+void OsqpQp::restart() {
+  release();
+  setup();
 }
 
 OsqpQp::~OsqpQp() { release(); }
@@ -120,19 +127,30 @@ void OsqpQp::release() {
 }
 
 OsqpQp::OsqpQp(OsqpQp&& other) noexcept
-    : n_(other.n_), m_(other.m_), work_(std::exchange(other.work_, nullptr)), solved_(other.solved_),
-      update_error_(other.update_error_), P_values_(std::move(other.P_values_)), warm_x_(std::move(other.warm_x_)),
-      warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
+    : n_(other.n_), m_(other.m_), settings_(other.settings_), work_(std::exchange(other.work_, nullptr)),
+      solved_(other.solved_), hessian_rejected_(other.hessian_rejected_), bounds_rejected_(other.bounds_rejected_),
+      update_error_(other.update_error_), P_values_(std::move(other.P_values_)), A_values_(std::move(other.A_values_)),
+      P_row_index_(std::move(other.P_row_index_)), P_column_start_(std::move(other.P_column_start_)),
+      A_row_index_(std::move(other.A_row_index_)), A_column_start_(std::move(other.A_column_start_)),
+      warm_x_(std::move(other.warm_x_)), warm_y_(std::move(other.warm_y_)), has_warm_start_(other.has_warm_start_) {}
 
 OsqpQp& OsqpQp::operator=(OsqpQp&& other) noexcept {
   if (this != &other) {
     release();
     n_ = other.n_;
     m_ = other.m_;
+    settings_ = other.settings_;
     work_ = std::exchange(other.work_, nullptr);
     solved_ = other.solved_;
+    hessian_rejected_ = other.hessian_rejected_;
+    bounds_rejected_ = other.bounds_rejected_;
     update_error_ = other.update_error_;
     P_values_ = std::move(other.P_values_);
+    A_values_ = std::move(other.A_values_);
+    P_row_index_ = std::move(other.P_row_index_);
+    P_column_start_ = std::move(other.P_column_start_);
+    A_row_index_ = std::move(other.A_row_index_);
+    A_column_start_ = std::move(other.A_column_start_);
     warm_x_ = std::move(other.warm_x_);
     warm_y_ = std::move(other.warm_y_);
     has_warm_start_ = other.has_warm_start_;
@@ -151,16 +169,30 @@ void OsqpQp::warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen:
   has_warm_start_ = true;
 }
 
-bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
-                   const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+bool OsqpQp::set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P) {
   std::size_t k = 0;
   for (int j = 0; j < n_; ++j) {
     for (int i = 0; i <= j; ++i) P_values_[k++] = P(i, j);
   }
-  update_error_ = 0;
-  update_error_ |= static_cast<int>(osqp_update_P(work_->osqp, P_values_.data(), OSQP_NULL, 0));
-  update_error_ |= static_cast<int>(osqp_update_lin_cost(work_->osqp, q.data()));
-  update_error_ |= static_cast<int>(osqp_update_bounds(work_->osqp, l.data(), u.data()));
+  hessian_rejected_ =
+      osqp_update_P_A(work_->osqp, P_values_.data(), OSQP_NULL, 0, A_values_.data(), OSQP_NULL, 0) != 0;
+  return !hessian_rejected_;
+}
+
+bool OsqpQp::set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+  bounds_rejected_ = osqp_update_bounds(work_->osqp, l.data(), u.data()) != 0;
+  return !bounds_rejected_;
+}
+
+bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
+                   const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) {
+  set_hessian(P);
+  set_bounds(l, u);
+  return solve(q);
+}
+
+bool OsqpQp::solve(const Eigen::Ref<const Eigen::VectorXd>& q) {
+  update_error_ = hessian_rejected_ || bounds_rejected_ || osqp_update_lin_cost(work_->osqp, q.data()) != 0;
   if (update_error_ != 0) {
     solved_ = false;
     return false;
@@ -170,6 +202,11 @@ bool OsqpQp::solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<
   osqp_solve(work_->osqp);
   solved_ = work_->osqp->info->status_val == OSQP_SOLVED && solution().allFinite();
   return solved_;
+}
+
+void OsqpQp::set_max_iterations(int max_iter) {
+  require(max_iter >= 1, "max_iter", ">= 1", max_iter);
+  osqp_update_max_iter(work_->osqp, max_iter);
 }
 
 int OsqpQp::status() const {
@@ -192,42 +229,6 @@ Eigen::Map<const Eigen::VectorXd> OsqpQp::solution() const {
 
 Eigen::Map<const Eigen::VectorXd> OsqpQp::dual() const {
   return Eigen::Map<const Eigen::VectorXd>(work_->osqp->solution->y, m_);
-}
-
-namespace {
-void add_csc(CacheWarmer& warmer, const csc* matrix) {
-  if (matrix == nullptr) return;
-  const std::size_t nonzeros = static_cast<std::size_t>(matrix->p[matrix->n]);
-  warmer.add(matrix->p, static_cast<std::size_t>(matrix->n + 1) * sizeof(c_int));
-  warmer.add(matrix->i, nonzeros * sizeof(c_int));
-  warmer.add(matrix->x, nonzeros * sizeof(c_float));
-}
-}  // namespace
-
-void OsqpQp::add_memory_to(CacheWarmer& warmer) const {
-  warmer.add(P_values_.data(), P_values_.size() * sizeof(double));
-  warmer.add(warm_x_);
-  warmer.add(warm_y_);
-  const OSQPWorkspace* w = work_->osqp;
-  const std::size_t n = static_cast<std::size_t>(n_), m = static_cast<std::size_t>(m_);
-  warmer.add(w, sizeof(OSQPWorkspace));
-  add_csc(warmer, w->data->P);
-  add_csc(warmer, w->data->A);
-  for (const c_float* v : {w->data->q, w->x, w->x_prev, w->xz_tilde, w->Px, w->Aty, w->Atdelta_y, w->delta_x,
-                           w->Pdelta_x, w->D_temp, w->D_temp_A, w->solution->x}) {
-    warmer.add(v, n * sizeof(c_float));
-  }
-  for (const c_float* v : {w->data->l, w->data->u, w->rho_vec, w->rho_inv_vec, w->y, w->z, w->z_prev, w->Ax,
-                           w->delta_y, w->Adelta_x, w->E_temp, w->solution->y}) {
-    warmer.add(v, m * sizeof(c_float));
-  }
-  warmer.add(w->constr_type, m * sizeof(c_int));
-  if (w->scaling != nullptr) {
-    warmer.add(w->scaling->D, n * sizeof(c_float));
-    warmer.add(w->scaling->Dinv, n * sizeof(c_float));
-    warmer.add(w->scaling->E, m * sizeof(c_float));
-    warmer.add(w->scaling->Einv, m * sizeof(c_float));
-  }
 }
 
 }  // namespace lbmpc
