@@ -51,6 +51,9 @@ add_library(lbmpc_core STATIC
   cpp/src/cantilever_modes.cpp
   cpp/src/safetensors.cpp
   cpp/src/lstm.cpp
+  cpp/src/lstm_file.cpp
+  cpp/src/lstm_kernels.cpp
+  cpp/src/worker_team.cpp
   cpp/src/cache_warmer.cpp
   cpp/src/condenser.cpp
   cpp/src/osqp_qp.cpp

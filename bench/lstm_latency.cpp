@@ -1,92 +1,217 @@
-// Latency of one window prediction of lbmpc::Lstm (predict_into, one thread), against the weight-streaming bound:
-// the bytes that must be read per window divided by the read bandwidth this machine measures on buffers far
-// beyond L2 (the fastest of 4, 16 and 64 MiB buffers; 512 MiB, DRAM, is printed too). Times and bandwidths are the
-// best of many short blocks (the machine is shared); medians are printed beside them. Prints one JSON object.
+// Latency of the residual LSTM per precision and thread count, against the two bounds of this machine:
+//   bytes: every weight a pass must read / the read bandwidth measured on a buffer of the model's size with as many
+//          threads (each reading its share), and
+//   multiply-adds: the pass's multiply-adds / (threads x the float32 FMA rate measured on one core).
+// Passes: one window (predict_into), and one horizon of H windows (the controller's predict_horizon_stage for every
+// stage, the outputs fed back as the "paper" features do). Times are the best and the median of many repetitions
+// (the machine is shared). Prints one JSON object.
 //
-//   lstm_latency                          random models: hidden 64 and 512, 2 layers, p = 5, n_in = 10
-//   lstm_latency MODEL.safetensors ...    the given model files instead (bench/lstm_vs_torch.py uses this)
-// GCC 12 false positive in its AVX-512 intrinsics under Eigen's vectorized reductions (GCC bug 105593).
-#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#endif
+//   lstm_latency [--horizon H] [--threads LIST] [--precision LIST] [MODEL.safetensors ...]
+//     default: random models (hidden 64 and 512, 2 layers, p = 5, n_in = 10), H = 20, threads 1,2, both precisions
 #include <Eigen/Core>
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "lbmpc/lstm.hpp"
+#include "lbmpc/worker_team.hpp"
+
+#if defined(__AVX2__)
+#include <immintrin.h>
+#endif
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using Packet = Eigen::internal::packet_traits<float>::type;
+constexpr int kPacket = static_cast<int>(sizeof(Packet) / sizeof(float));
 
-double seconds_since(Clock::time_point start) {
-  return std::chrono::duration<double>(Clock::now() - start).count();
-}
+double seconds_since(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
 
 struct Timing {
-  double best = 0;    // fastest block [s per call]: the machine without interference (shared, 2 vCPUs)
-  double median = 0;  // median block [s per call]
+  double best = 0, median = 0, p90 = 0;  // [s per call]
 };
 
-// Mean time per call of `calls` consecutive calls, over `blocks` blocks.
 template <typename Call>
-Timing time_per_call(Call&& call, int blocks, int calls) {
-  std::vector<double> per_call;
-  for (int b = 0; b < blocks; ++b) {
+Timing time_calls(Call&& call, int repetitions) {
+  std::vector<double> t;
+  for (int r = 0; r < repetitions; ++r) {
     const auto start = Clock::now();
-    for (int c = 0; c < calls; ++c) call();
-    per_call.push_back(seconds_since(start) / calls);
+    call();
+    t.push_back(seconds_since(start));
   }
-  std::sort(per_call.begin(), per_call.end());
-  return {per_call.front(), per_call[per_call.size() / 2]};
+  std::sort(t.begin(), t.end());
+  return {t.front(), t[t.size() / 2], t[t.size() * 9 / 10]};
 }
 
-// Read bandwidth of a float buffer of `bytes`, read again and again (vectorized sum), best block [bytes/s].
-double read_bandwidth(std::size_t bytes) {
-  const Eigen::Index n = static_cast<Eigen::Index>(bytes / sizeof(float));
-  Eigen::ArrayXf buffer = Eigen::ArrayXf::LinSpaced(n, 0.0f, 1.0f);
-  volatile float sink = 0.0f;
-  const int passes = std::max(1, static_cast<int>((std::size_t{16} << 20) / bytes));
-  const Timing t = time_per_call([&] { sink = sink + buffer.sum(); }, 41, passes);
-  return static_cast<double>(n) * sizeof(float) / t.best;
+// Runs `work(part)` on `threads` threads at once (part 0 on the caller, the others on a WorkerTeam) and returns the
+// best wall time of `repetitions` [s].
+double best_parallel_seconds(lbmpc::WorkerTeam& team, void (*work)(void*, int), void* context, int repetitions) {
+  double best = 1e30;
+  for (int r = 0; r < repetitions; ++r) {
+    const auto start = Clock::now();
+    team.run(work, context, team.threads());
+    best = std::min(best, seconds_since(start));
+  }
+  return best;
 }
 
-// Bytes that must come from beyond L2 per window: each layer's input matrix once (one matrix product over the
-// window), its recurrent matrix once per step after the first (h_0 = 0), the head once. A recurrent matrix that
-// fits in L2 next to the rest of its layer would be read once; reported separately.
-struct Traffic {
-  double streamed_bytes = 0;  // recurrent matrices re-read per step
-  double once_bytes = 0;      // every weight read once per window
+// ---- the machine ----------------------------------------------------------------------------------------------
+
+// Clock rate from a chain of dependent integer additions (one per cycle) [Hz].
+double clock_hz() {
+  double best = 1e30;
+  const long n = 20'000'000;
+  for (int r = 0; r < 15; ++r) {
+    long x = 0;
+    const auto start = Clock::now();
+    for (long i = 0; i < n; ++i) {
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+      asm volatile("add $1, %0" : "+r"(x));
+#else
+      x = x + 1;
+#endif
+    }
+    best = std::min(best, seconds_since(start));
+  }
+  return n / best;
+}
+
+// Float32 multiply-adds per second of one thread: 12 independent FMA chains of packets.
+struct FmaWork {
+  long iterations = 0;
+  std::atomic<float> sink{0.0f};
+};
+void fma_work(void* context, int) {
+  using namespace Eigen::internal;
+  FmaWork& w = *static_cast<FmaWork*>(context);
+  Packet acc[12];
+  for (int i = 0; i < 12; ++i) acc[i] = pset1<Packet>(0.001f * static_cast<float>(i));
+  const Packet a = pset1<Packet>(0.999f), b = pset1<Packet>(1e-4f);
+  for (long n = 0; n < w.iterations; ++n) {
+    for (int i = 0; i < 12; ++i) acc[i] = pmadd(acc[i], a, b);
+  }
+  Packet sum = acc[0];
+  for (int i = 1; i < 12; ++i) sum = padd(sum, acc[i]);
+  w.sink.store(predux(sum), std::memory_order_relaxed);
+}
+
+#if defined(__AVX2__)
+// Integer multiply-adds per second of one thread with AVX2 int8 dot products (no VNNI): u8 x s8 -> pairs summed in
+// int16 (vpmaddubsw), widened to int32 by a multiply-add with ones (vpmaddwd), accumulated (vpaddd); 6 chains, each
+// with its own operand (re-read from a register every iteration, so the products stay in the loop).
+struct Int8Work {
+  long iterations = 0;
+  std::atomic<int> sink{0};
+};
+void int8_work(void* context, int) {
+  Int8Work& w = *static_cast<Int8Work*>(context);
+  constexpr int kChains = 6;
+  __m256i acc[kChains], a[kChains];
+  for (int i = 0; i < kChains; ++i) {
+    acc[i] = _mm256_set1_epi32(i);
+    a[i] = _mm256_set1_epi8(static_cast<char>(3 + i));
+  }
+  const __m256i b = _mm256_set1_epi8(-2), ones = _mm256_set1_epi16(1);
+  for (long n = 0; n < w.iterations; ++n) {
+    for (int i = 0; i < kChains; ++i) {
+      asm volatile("" : "+x"(a[i]));
+      acc[i] = _mm256_add_epi32(acc[i], _mm256_madd_epi16(_mm256_maddubs_epi16(a[i], b), ones));
+    }
+  }
+  __m256i sum = acc[0];
+  for (int i = 1; i < kChains; ++i) sum = _mm256_add_epi32(sum, acc[i]);
+  w.sink.store(_mm256_extract_epi32(sum, 0), std::memory_order_relaxed);
+}
+#endif
+
+// Bytes per second of reading `bytes`, split between the team's threads (each its share, again and again).
+struct ReadWork {
+  const float* data = nullptr;
+  Eigen::Index floats = 0;
+  int parts = 1, passes = 1;
+  std::atomic<float> sink{0.0f};
+};
+void read_work(void* context, int part) {
+  ReadWork& w = *static_cast<ReadWork*>(context);
+  const Eigen::Index begin = w.floats * part / w.parts, end = w.floats * (part + 1) / w.parts;
+  float sum = 0.0f;
+  for (int pass = 0; pass < w.passes; ++pass) {
+    sum += Eigen::Map<const Eigen::ArrayXf>(w.data + begin, end - begin).sum();
+  }
+  w.sink.store(sum, std::memory_order_relaxed);
+}
+
+double read_bandwidth(lbmpc::WorkerTeam& team, std::size_t bytes) {
+  const Eigen::ArrayXf buffer = Eigen::ArrayXf::Constant(static_cast<Eigen::Index>(bytes / sizeof(float)), 1e-3f);
+  ReadWork w;
+  w.data = buffer.data();
+  w.floats = buffer.size();
+  w.parts = team.threads();
+  w.passes = std::max(1, static_cast<int>((std::size_t{32} << 20) / bytes));
+  return static_cast<double>(bytes) * w.passes / best_parallel_seconds(team, &read_work, &w, 25);
+}
+
+// ---- the LSTM ---------------------------------------------------------------------------------------------------
+
+struct Case {
+  std::string name;
+  std::shared_ptr<const lbmpc::LstmModel> model;
 };
 
-Traffic window_traffic(const lbmpc::Lstm& lstm) {
-  const double h = lstm.hidden(), p = lstm.window(), f = sizeof(float);
-  Traffic t;
-  for (int l = 0; l < lstm.layers(); ++l) {
-    const double in = l == 0 ? lstm.n_in() : h;
-    const double input = 4 * h * in * f + 4 * h * f, recurrent = 4 * h * h * f;
-    t.streamed_bytes += input + (p - 1) * recurrent;
-    t.once_bytes += input + recurrent;
-  }
-  const double head = (lstm.n_out() * h + lstm.n_out()) * f;
-  t.streamed_bytes += head;
-  t.once_bytes += head;
-  return t;
+std::vector<std::string> split(const std::string& list) {
+  std::vector<std::string> items;
+  std::stringstream s(list);
+  for (std::string item; std::getline(s, item, ',');) items.push_back(item);
+  return items;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::vector<lbmpc::Lstm> models;
+  int horizon = 20;
+  std::vector<int> thread_counts = {1, 2};
+  std::vector<lbmpc::LstmPrecision> precisions = {lbmpc::LstmPrecision::float32, lbmpc::LstmPrecision::bfloat16};
+  std::vector<std::string> files;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string arg = argv[i];
+      if ((arg == "--horizon" || arg == "--threads" || arg == "--precision") && i + 1 < argc) {
+        const std::string value = argv[++i];
+        if (arg == "--horizon") horizon = std::stoi(value);
+        if (arg == "--threads") {
+          thread_counts.clear();
+          for (const std::string& t : split(value)) thread_counts.push_back(std::stoi(t));
+        }
+        if (arg == "--precision") {
+          precisions.clear();
+          for (const std::string& p : split(value)) precisions.push_back(lbmpc::parse_precision(p, "--precision"));
+        }
+      } else if (arg.rfind("--", 0) == 0) {
+        std::fprintf(stderr, "usage: lstm_latency [--horizon H] [--threads 1,2] [--precision float32,bfloat16] "
+                             "[MODEL.safetensors ...]\n");
+        return 2;
+      } else {
+        files.push_back(arg);
+      }
+    }
+    if (horizon < 1) throw std::invalid_argument("--horizon: expected >= 1");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "lstm_latency: %s\n", e.what());
+    return 2;
+  }
+  std::vector<lbmpc::LstmParameters> parameters;
   std::vector<std::string> names;
-  if (argc > 1) {
-    for (int k = 1; k < argc; ++k) {
-      models.push_back(lbmpc::Lstm::load(argv[k]));
-      names.push_back(argv[k]);
+  if (!files.empty()) {
+    for (const std::string& f : files) {
+      parameters.push_back(lbmpc::LstmParameters::read(f));
+      names.push_back(f);
     }
   } else {
     for (int hidden : {64, 512}) {
@@ -96,47 +221,96 @@ int main(int argc, char** argv) {
       meta.window = 5;
       meta.hidden = hidden;
       meta.layers = 2;
-      models.push_back(lbmpc::Lstm::random(meta, 1));
+      parameters.push_back(lbmpc::LstmParameters::random(meta, 1, 1e-3));
       names.push_back("random");
     }
   }
+  const int max_threads = *std::max_element(thread_counts.begin(), thread_counts.end());
 
-  const std::vector<std::size_t> sizes = {std::size_t{4} << 20, std::size_t{16} << 20, std::size_t{64} << 20,
-                                          std::size_t{512} << 20};
-  std::vector<double> bandwidth;
-  for (std::size_t s : sizes) bandwidth.push_back(read_bandwidth(s));
-  // The bound uses the fastest read rate seen beyond L2 (4, 16, 64 MiB; 512 MiB is DRAM): the most demanding choice.
-  const double bw_bound = *std::max_element(bandwidth.begin(), bandwidth.begin() + 3);
+  // The machine: clock, FMA rate per core, read bandwidths per thread count.
+  const double hz = clock_hz();
+  FmaWork fma;
+  fma.iterations = 2'000'000;
+  double fma_rate = 0.0;
+  {
+    lbmpc::WorkerTeam one(1);
+    fma_rate = 12.0 * kPacket * fma.iterations / best_parallel_seconds(one, &fma_work, &fma, 15);
+  }
+  double int8_rate = 0.0;
+#if defined(__AVX2__)
+  {
+    lbmpc::WorkerTeam one(1);
+    Int8Work int8;
+    int8.iterations = 2'000'000;
+    int8_rate = 6.0 * 32 * int8.iterations / best_parallel_seconds(one, &int8_work, &int8, 15);
+  }
+#endif
+  std::printf("{\n  \"machine\": {\"clock_GHz\": %.2f, \"simd_floats\": %d, \"fma_GMACps_per_core\": %.1f, "
+              "\"fma_per_cycle\": %.2f, \"int8_dot_GMACps_per_core\": %.1f,\n",
+              hz / 1e9, kPacket, fma_rate / 1e9, fma_rate / hz / kPacket, int8_rate / 1e9);
+  std::printf("    \"read_GBps\": {");
+  const std::vector<std::size_t> sizes = {std::size_t{256} << 10, std::size_t{2} << 20, std::size_t{6} << 20,
+                                          std::size_t{64} << 20};
+  for (int t = 1; t <= max_threads; ++t) {
+    lbmpc::WorkerTeam team(t);
+    std::printf("%s\"%d threads\": {", t > 1 ? ", " : "", t);
+    for (std::size_t s = 0; s < sizes.size(); ++s) {
+      std::printf("%s\"%zu KiB\": %.1f", s ? ", " : "", sizes[s] >> 10, read_bandwidth(team, sizes[s]) / 1e9);
+    }
+    std::printf("}");
+  }
+  std::printf("}},\n  \"horizon\": %d,\n  \"runs\": [\n", horizon);
 
-  std::printf("{\n  \"read_bandwidth_GBps\": {");
-  for (std::size_t k = 0; k < sizes.size(); ++k) {
-    std::printf("%s\"%zu MiB\": %.2f", k ? ", " : "", sizes[k] >> 20, bandwidth[k] / 1e9);
+  bool first_run = true;
+  for (std::size_t m = 0; m < parameters.size(); ++m) {
+    for (const lbmpc::LstmPrecision precision : precisions) {
+      const auto model = std::make_shared<const lbmpc::LstmModel>(parameters[m], precision);
+      const double bytes = static_cast<double>(model->weight_bytes());
+      for (const int threads : thread_counts) {
+        lbmpc::LstmWorkspace ws(model, threads);
+        lbmpc::WorkerTeam bandwidth_team(threads);
+        const double bandwidth = read_bandwidth(bandwidth_team, static_cast<std::size_t>(bytes));
+        const int p = model->window(), n_in = model->n_in(), n_out = model->n_out();
+        // One window.
+        const Eigen::MatrixXd window = Eigen::MatrixXd::Random(p, n_in);
+        Eigen::VectorXd out(n_out);
+        for (int k = 0; k < 10; ++k) ws.predict_into(window, out);
+        const double per_window = time_calls([&] { ws.predict_into(window, out); }, 3).median;
+        const int window_repetitions = std::clamp(static_cast<int>(0.5 / per_window), 31, 5000);
+        const Timing w = time_calls([&] { ws.predict_into(window, out); }, window_repetitions);
+        // One horizon (count = H windows, p + H - 1 stages), outputs fed back into the next row.
+        Eigen::MatrixXd rows = Eigen::MatrixXd::Random(p - 1 + horizon, n_in);
+        Eigen::MatrixXd outputs(n_out, horizon);
+        const auto pass = [&] {
+          for (int stage = 0; stage < p - 1 + horizon; ++stage) {
+            const int l = ws.predict_horizon_stage(stage, horizon, rows, outputs);
+            if (l >= 0 && l + p < rows.rows()) rows.row(l + p).head(n_out) = outputs.col(l).transpose();
+          }
+        };
+        for (int k = 0; k < 3; ++k) pass();
+        const int horizon_repetitions = std::clamp(static_cast<int>(1.0 / (horizon * w.median)), 21, 2000);
+        const Timing h = time_calls(pass, horizon_repetitions);
+        // Bounds: each stage reads every weight once (a window: p stages); multiply-adds at the FMA rate.
+        const double window_bytes_bound = p * bytes / bandwidth;
+        const double horizon_bytes_bound = (p - 1 + horizon) * bytes / bandwidth;
+        const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / (threads * fma_rate);
+        const double horizon_mac_bound =
+            static_cast<double>(model->horizon_multiply_adds(horizon)) / (threads * fma_rate);
+        std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
+                    "\"precision\": \"%s\", \"threads\": %d, \"weight_bytes\": %.0f, \"bandwidth_GBps\": %.1f,\n",
+                    first_run ? "" : ",\n", names[m].c_str(), model->hidden(), model->layers(), p, n_in,
+                    lbmpc::precision_name(precision), threads, bytes, bandwidth / 1e9);
+        std::printf("     \"window_us\": {\"best\": %.1f, \"median\": %.1f, \"bytes_bound\": %.1f, \"mac_bound\": %.1f},\n",
+                    w.best * 1e6, w.median * 1e6, window_bytes_bound * 1e6, window_mac_bound * 1e6);
+        std::printf("     \"horizon_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"bytes_bound\": %.0f, "
+                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"checksum\": %.6g}}",
+                    h.best * 1e6, h.median * 1e6, h.p90 * 1e6, horizon_bytes_bound * 1e6, horizon_mac_bound * 1e6,
+                    h.median / horizon_mac_bound, outputs.sum() + out.sum());
+        std::fflush(stdout);
+        first_run = false;
+      }
+    }
   }
-  std::printf("},\n  \"bound_bandwidth_GBps\": %.2f,\n  \"models\": [\n", bw_bound / 1e9);
-  for (std::size_t m = 0; m < models.size(); ++m) {
-    lbmpc::Lstm& lstm = models[m];
-    const Eigen::MatrixXd window = Eigen::MatrixXd::Random(lstm.window(), lstm.n_in());
-    Eigen::VectorXd out(lstm.n_out());
-    const auto call = [&] { lstm.predict_into(window, out); };
-    for (int k = 0; k < 20; ++k) call();  // warm caches
-    // Blocks of about 1 ms (short enough to fit between preemptions), about 0.5 s in all.
-    const double first = time_per_call(call, 3, 5).median;
-    const int calls = std::max(1, static_cast<int>(1e-3 / first));
-    const int blocks = std::max(31, static_cast<int>(0.5 / (first * calls)));
-    const Timing timing = time_per_call(call, blocks, calls);
-    const double t = timing.best;
-    const Traffic traffic = window_traffic(lstm);
-    const double bound = traffic.streamed_bytes / bw_bound;
-    std::printf("    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d,\n", names[m].c_str(),
-                lstm.hidden(), lstm.layers(), lstm.window(), lstm.n_in());
-    std::printf("     \"predict_us\": %.3f, \"predict_median_us\": %.3f, \"weight_bytes\": %lld,\n", t * 1e6,
-                timing.median * 1e6, static_cast<long long>(lstm.weight_bytes()));
-    std::printf("     \"streamed_bytes_per_window\": %.0f,\n", traffic.streamed_bytes);
-    std::printf("     \"streaming_bound_us\": %.3f, \"ratio_to_bound\": %.3f, \"weights_once_bound_us\": %.3f,\n",
-                bound * 1e6, t / bound, traffic.once_bytes / bw_bound * 1e6);
-    std::printf("     \"effective_GBps\": %.2f, \"checksum\": %.6g}%s\n", traffic.streamed_bytes / t / 1e9, out.sum(),
-                m + 1 < models.size() ? "," : "");
-  }
-  std::printf("  ]\n}\n");
+  std::printf("\n  ]\n}\n");
   return 0;
 }

@@ -10,6 +10,8 @@
 // After the runs, "rest_comparison": the largest LB-MPC's non-LSTM part against nominal MPC, interleaved in one run.
 // Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
 // horizon instead of all three, --only one controller (nominal, nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
+// The LSTM's options (every LB-MPC controller): --lstm-threads N (MpcSettings.lstm_threads; N > 1 also pins this
+// thread to the CPU it runs on, as a real-time loop would be), --lstm-precision float32|bfloat16.
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -17,14 +19,43 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
+
+#include <sched.h>
 
 #include "lbmpc/arm.hpp"
 #include "lbmpc/controller.hpp"
 #include "lbmpc/lstm.hpp"
 
 namespace {
+
+// ---- the residual LSTM's options (issue 11) ----------------------------------------------------------------------
+struct LstmOptions {
+  int threads = 1;                                              ///< MpcSettings.lstm_threads
+  lbmpc::LstmPrecision precision = lbmpc::LstmPrecision::float32;  ///< precision of the LB-MPC models
+};
+LstmOptions g_lstm;
+
+/// Consumes --lstm-threads N or --lstm-precision P at argv[i] (true), or leaves argv[i] alone (false).
+bool parse_lstm_option(int& i, int argc, char** argv) {
+  const std::string arg = argv[i];
+  if (arg != "--lstm-threads" && arg != "--lstm-precision") return false;
+  if (i + 1 >= argc) throw std::invalid_argument(arg + " needs a value");
+  const std::string value = argv[++i];
+  if (arg == "--lstm-precision") g_lstm.precision = lbmpc::parse_precision(value, "--lstm-precision");
+  if (arg == "--lstm-threads") {
+    g_lstm.threads = std::atoi(value.c_str());
+    if (g_lstm.threads < 1) throw std::invalid_argument("--lstm-threads: expected an integer >= 1, got " + value);
+    cpu_set_t here;  // keep the control loop on its CPU: the LSTM's workers take the others
+    CPU_ZERO(&here);
+    CPU_SET(sched_getcpu(), &here);
+    if (g_lstm.threads > 1) sched_setaffinity(0, sizeof(here), &here);
+  }
+  return true;
+}
+// ---- end of the LSTM's options -------------------------------------------------------------------------------
 
 Eigen::MatrixXd default_circle(int samples, double dt) {
   const double duration = 20.0, radius = 0.2, pi = 3.141592653589793;
@@ -176,6 +207,7 @@ void compare_rest(const lbmpc::FlexibleArm& arm, const lbmpc::Lstm& lstm, int ho
   lbmpc::MpcSettings settings;
   settings.horizon = horizon;
   settings.allow_fingerprint_mismatch = true;
+  settings.lstm_threads = g_lstm.threads;
   lbmpc::MpcSettings no_prefetch = settings;
   no_prefetch.prefetch_working_set = false;
   lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm),
@@ -206,6 +238,12 @@ int main(int argc, char** argv) {
   std::string model_path, only;
   std::vector<int> horizons{10, 20, 50};
   for (int i = 1; i < argc; ++i) {
+    try {
+      if (parse_lstm_option(i, argc, argv)) continue;
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "step_latency: %s\n", e.what());
+      return 2;
+    }
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::printf("usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]\n");
@@ -248,7 +286,7 @@ int main(int argc, char** argv) {
   variants.push_back({"nominal_l2_flushed", nullptr, true});
   try {
     if (!model_path.empty()) {
-      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path)), false});
+      variants.push_back({"lbmpc_model", std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::load(model_path, g_lstm.precision)), false});
     } else {
       for (int hidden : {64, 512}) {
         lbmpc::LstmMetadata meta;
@@ -260,7 +298,7 @@ int main(int argc, char** argv) {
         meta.dt = 0.01;
         meta.nominal_fingerprint = arm.params().fingerprint();
         variants.push_back({"lbmpc_hidden_" + std::to_string(hidden),
-                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42, 1e-6)), false});
+                            std::make_unique<lbmpc::Lstm>(lbmpc::Lstm::random(meta, 42, 1e-6, g_lstm.precision)), false});
       }
     }
   } catch (const std::exception& e) {
@@ -279,13 +317,16 @@ int main(int argc, char** argv) {
   }
   // 12.7 MB: the float32 weights of the 2-layer hidden-512 LSTM (about 3.2 M parameters), 6x the 2 MiB L2.
   const std::vector<float> flush_buffer(12700000 / sizeof(float), 1.0f);
-  std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n  \"runs\": [\n", steps);
+  std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle on the nominal arm, no noise\",\n", steps);
+  std::printf("  \"lstm_threads\": %d, \"lstm_precision\": \"%s\",\n  \"runs\": [\n", g_lstm.threads,
+              lbmpc::precision_name(g_lstm.precision));
   for (std::size_t v = 0; v < variants.size(); ++v) {
     const double window_us = variants[v].lstm ? window_prediction_us(*variants[v].lstm) : 0.0;
     for (std::size_t h = 0; h < horizons.size(); ++h) {
       lbmpc::MpcSettings settings;
       settings.horizon = horizons[h];
       settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
+      settings.lstm_threads = g_lstm.threads;
       auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
                                          : std::make_unique<lbmpc::Controller>(arm, settings);
       const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;

@@ -79,6 +79,7 @@ void bind_controller(py::module_& m) {
       .def_readwrite("terminal_lqr", &MpcSettings::terminal_lqr,
                      "terminal weight = LQR cost-to-go about the reference state (True) or the stage weight (False)")
       .def_readwrite("sqp_iterations", &MpcSettings::sqp_iterations, "linearize-condense-solve passes per step, >= 1")
+      .def_readwrite("lstm_threads", &MpcSettings::lstm_threads, "threads of the residual LSTM (1 + pinned workers), 1..64")
       .def_readwrite("allow_fingerprint_mismatch", &MpcSettings::allow_fingerprint_mismatch,
                      "accept an Lstm trained for other nominal parameters")
       .def_readwrite("prefetch_working_set", &MpcSettings::prefetch_working_set,
@@ -123,6 +124,9 @@ void bind_controller(py::module_& m) {
                          "real-time iteration, one persistent OSQP workspace.")
       .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& residual) {
              if (residual.is_none()) return std::make_unique<Controller>(nominal, settings);
+             if (py::isinstance<Lstm>(residual)) {  // the LSTM's threads come from settings.lstm_threads
+               return std::make_unique<Controller>(nominal, settings, residual.cast<const Lstm&>());
+             }
              return std::make_unique<Controller>(nominal, settings,
                                                  residual_model_from_python(residual, nominal.nu(), "Controller: residual"));
            }),

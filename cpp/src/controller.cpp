@@ -63,6 +63,8 @@ void MpcSettings::validate() const {
           modal_rate_weight);
   require_vector(terminal_input_weight, "terminal_input_weight", true);
   require(sqp_iterations >= 1, "sqp_iterations", ">= 1", sqp_iterations);
+  require(lstm_threads >= LstmLimits::min_threads && lstm_threads <= LstmLimits::max_threads, "lstm_threads",
+          "1..64", lstm_threads);
   osqp.validate();
 }
 
@@ -145,7 +147,8 @@ void Controller::register_working_set() {
 }
 
 Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings, const Lstm& lstm)
-    : Controller(nominal, settings, std::make_unique<LstmResidualModel>(lstm)) {}
+    : Controller(nominal, settings,
+                 std::make_unique<LstmResidualModel>(lstm, settings.lstm_threads, "MpcSettings.lstm_threads")) {}
 
 void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
   if (x0.size() != nx_) {

@@ -2,12 +2,13 @@
 
 namespace lbmpc {
 
-LstmResidualModel::LstmResidualModel(const Lstm& lstm) : lstm_(lstm) {
-  const LstmMetadata& meta = lstm_.metadata();
+LstmResidualModel::LstmResidualModel(const Lstm& lstm, int threads, const char* threads_field)
+    : workspace_(lstm.model(), threads, threads_field) {
+  const LstmMetadata& meta = lstm.metadata();
   info_.feature_set = meta.feature_set;
   info_.window = meta.window;
-  info_.n_in = lstm_.n_in();
-  info_.n_out = lstm_.n_out();
+  info_.n_in = lstm.n_in();
+  info_.n_out = lstm.n_out();
   info_.dt = meta.dt;
   info_.nominal_fingerprint = meta.nominal_fingerprint;
 }

@@ -1,9 +1,6 @@
 #include "lbmpc/residual_predictor.hpp"
 
 #include <cmath>
-#if defined(__AVX__)
-#include <immintrin.h>
-#endif
 #include <stdexcept>
 #include <string>
 
@@ -54,13 +51,6 @@ void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const
 
 void ResidualPredictor::begin_sample(const Eigen::Ref<const Eigen::VectorXd>& x,
                                      const Eigen::Ref<const Eigen::VectorXd>& dx, bool shift_history) {
-#if defined(__AVX__)
-  // Clears the upper halves of the vector registers. Measured here (GCC 12, -march=native, glibc 2.36): without
-  // it, with a residual model in the loop, the controller's reference IK that follows (glibc's SSE-encoded atan2
-  // and round) took about 2.8 us per call instead of 0.2 us (55 us per step at H = 20). Which code leaves the
-  // upper state dirty is not identified.
-  _mm256_zeroupper();
-#endif
   const int current = window_ - 1;
   if (shift_history) {
     for (int r = 0; r < current; ++r) features_.row(r) = features_.row(r + 1);

@@ -253,12 +253,12 @@ class FeatureLayout:
 
 class Lstm:
     """
-    Residual LSTM forward pass (float32): raw feature window (window, n_in) -> raw residual (n_out,).
+    Residual LSTM forward pass: raw feature window (window, n_in) -> raw residual (n_out,). The gate weights are float32 or bfloat16 (precision, chosen at load; products and sums in float32).
     """
     @staticmethod
-    def load(path: ArrayLike) -> Lstm:
+    def load(path: ArrayLike, precision: str = "float32") -> Lstm:
         """
-        Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError).
+        Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError); precision: "float32" (the file's weights) or "bfloat16" (rounded to nearest, half the bytes).
         """
     @staticmethod
     def random(
@@ -272,6 +272,7 @@ class Lstm:
         nominal_fingerprint: str = "",
         seed: int = 0,
         output_scale: float = 1.0,
+        precision: str = "float32",
     ) -> Lstm:
         """
         Random weights and normalization (benchmarks, tests); output_scale (> 0) multiplies every output.
@@ -289,7 +290,11 @@ class Lstm:
         """
     def save(self, path: ArrayLike) -> None:
         """
-        Write the model in the format load() reads.
+        Write the model in the format load() reads (float32 models only: RuntimeError otherwise).
+        """
+    def with_precision(self, precision: str) -> Lstm:
+        """
+        The same float32 weights in another precision (RuntimeError from a reduced one).
         """
     @property
     def dt(self) -> float: ...
@@ -308,14 +313,14 @@ class Lstm:
     @property
     def nx(self) -> int: ...
     @property
-    def uses_wavefront(self) -> bool:
+    def precision(self) -> str:
         """
-        predict_autoregressive batches the windows (a layer too large for the cache)
+        storage of the gate weights: "float32" or "bfloat16"
         """
     @property
     def weight_bytes(self) -> int:
         """
-        float32 weight storage [bytes]
+        weight storage (gate matrices in the precision, the rest float32) [bytes]
         """
     @property
     def window(self) -> int: ...
@@ -406,6 +411,13 @@ class MpcSettings:
         """
     @joint_rate_weight.setter
     def joint_rate_weight(self, arg1: ArrayLike) -> None: ...
+    @property
+    def lstm_threads(self) -> int:
+        """
+        threads of the residual LSTM (1 + pinned workers), 1..64
+        """
+    @lstm_threads.setter
+    def lstm_threads(self, arg0: int) -> None: ...
     @property
     def max_iter(self) -> int:
         """

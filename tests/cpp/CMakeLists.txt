@@ -6,6 +6,8 @@ add_executable(lbmpc_cpp_tests
   test_arm.cpp
   test_safetensors.cpp
   test_lstm.cpp
+  test_lstm_kernels.cpp
+  test_worker_team.cpp
   test_condenser.cpp
   test_osqp_qp.cpp
   test_riccati.cpp
@@ -24,6 +26,10 @@ gtest_discover_tests(lbmpc_cpp_tests DISCOVERY_MODE PRE_TEST)
 add_executable(lbmpc_lstm_no_alloc_tests
   test_lstm_no_alloc.cpp
   ${PROJECT_SOURCE_DIR}/cpp/src/lstm.cpp
+  ${PROJECT_SOURCE_DIR}/cpp/src/lstm_file.cpp
+  ${PROJECT_SOURCE_DIR}/cpp/src/lstm_kernels.cpp
+  ${PROJECT_SOURCE_DIR}/cpp/src/worker_team.cpp
+  ${PROJECT_SOURCE_DIR}/cpp/src/lstm_residual_model.cpp
   ${PROJECT_SOURCE_DIR}/cpp/src/residual_model.cpp
   ${PROJECT_SOURCE_DIR}/cpp/src/safetensors.cpp
 )

@@ -1,5 +1,6 @@
-// lbmpc::Lstm: the forward pass against an independent double-precision reference written from the PyTorch
-// equations, save/load round trips, and one test per invalid model file.
+// lbmpc::Lstm: the forward pass (float32, and bfloat16 against the same reference with rounded weights) against an
+// independent double-precision reference written from the PyTorch equations, threads (bit-identical to one),
+// save/load round trips, and one test per invalid model file.
 // GCC 12 false positive in its AVX-512 intrinsics under Eigen's vectorized reductions (GCC bug 105593).
 #if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
@@ -7,10 +8,13 @@
 #endif
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <random>
+#include <thread>
 
 #include "lbmpc/lstm.hpp"
+#include "lbmpc/lstm_residual_model.hpp"
 #include "lbmpc/safetensors.hpp"
 #include "temp_files.hpp"
 
@@ -145,10 +149,9 @@ TEST(Lstm, PredictIntoReadsARowBlockOfALargerMatrix) {
   EXPECT_EQ(out, lstm.predict(copy));
 }
 
-// The autoregressive pass against count predict() calls with the same feedback, done by hand: equal to float
-// rounding for models that run the wavefront (large layers; p = 7 exceeds one pass of the panel kernel), and
-// bit-identical for a small model (window by window).
-void expect_autoregressive_matches_windows(Lstm& lstm, int count, int feedback_column, double tolerance) {
+// The autoregressive pass against count predict() calls with the same feedback, done by hand: identical (a window
+// is a horizon of one; each window's arithmetic does not depend on the others in its stages).
+void expect_autoregressive_matches_windows(Lstm& lstm, int count, int feedback_column) {
   const int p = lstm.window();
   const Eigen::MatrixXd start = random_window(count + p - 1, lstm.n_in(), 11);
   Eigen::MatrixXd expected_rows = start, expected(lstm.n_out(), count);
@@ -161,24 +164,19 @@ void expect_autoregressive_matches_windows(Lstm& lstm, int count, int feedback_c
   }
   Eigen::MatrixXd rows = start, got(lstm.n_out(), count);
   lstm.predict_autoregressive_into(rows, count, feedback_column, got);
-  const double scale = expected.cwiseAbs().maxCoeff();
-  EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), tolerance * scale);
-  EXPECT_LE((rows - expected_rows).cwiseAbs().maxCoeff(), tolerance * scale);
-  // The untouched rows and columns stay as they were.
-  EXPECT_EQ(rows.topRows(p), start.topRows(p));
+  EXPECT_EQ(got, expected);
+  EXPECT_EQ(rows, expected_rows);
+  EXPECT_EQ(rows.topRows(p), start.topRows(p));  // the untouched rows stay as they were
 }
 
 TEST(Lstm, AutoregressivePassMatchesWindowByWindowPrediction) {
   Lstm large = Lstm::random(metadata("paper", 8, 5, 512, 2), 21);
-  ASSERT_TRUE(large.uses_wavefront());
-  expect_autoregressive_matches_windows(large, 20, 0, 2e-5);
-  expect_autoregressive_matches_windows(large, 1, 0, 2e-5);
-  Lstm deep = Lstm::random(metadata("state", 4, 7, 256, 3), 22);  // 7 columns: two passes of the panel kernel
-  ASSERT_TRUE(deep.uses_wavefront());
-  expect_autoregressive_matches_windows(deep, 9, 4, 2e-5);
-  Lstm small = Lstm::random(metadata("paper", 8, 5, 32, 2), 23);
-  ASSERT_FALSE(small.uses_wavefront());
-  expect_autoregressive_matches_windows(small, 12, 0, 0.0);
+  expect_autoregressive_matches_windows(large, 20, 0);
+  expect_autoregressive_matches_windows(large, 1, 0);
+  Lstm deep = Lstm::random(metadata("state", 4, 7, 256, 3), 22);  // 7 columns: two calls of the AVX2 kernel
+  expect_autoregressive_matches_windows(deep, 9, 4);
+  Lstm small = Lstm::random(metadata("paper", 8, 5, 37, 2), 23, 1.0, lbmpc::LstmPrecision::bfloat16);
+  expect_autoregressive_matches_windows(small, 12, 0);
 }
 
 TEST(Lstm, AutoregressivePassRejectsBadArguments) {
@@ -203,6 +201,150 @@ TEST(Lstm, CopiesPredictIndependently) {
   b.predict(w2);
   EXPECT_EQ(a.predict(w1), first);
   EXPECT_EQ(b.predict(w1), first);
+}
+
+TEST(Lstm, CopiesShareTheConstantModel) {
+  const Lstm a = Lstm::random(metadata("paper", 8, 5, 32, 2), 5);
+  const Lstm b = a;
+  EXPECT_EQ(a.model().get(), b.model().get());
+  const lbmpc::LstmResidualModel residual(a, 2);
+  EXPECT_EQ(residual.workspace().shared_model().get(), a.model().get());
+  EXPECT_EQ(residual.workspace().threads(), 2);
+}
+
+// ---- reduced precision and threads ----
+
+// A copy of the file at `path` with every gate weight rounded to 8 significant bits, ties to even (the bfloat16
+// values), by frexp/ldexp arithmetic: the model a bfloat16 Lstm must compute.
+void write_rounded_copy(const std::string& path, const std::string& rounded_path) {
+  const SafetensorsFile file = SafetensorsFile::read(path);
+  std::map<std::string, SafetensorsTensor> tensors = file.tensors();
+  for (auto& [name, tensor] : tensors) {
+    if (name.rfind("lstm.weight_", 0) != 0) continue;
+    std::vector<double> values = file.real_tensor(name, tensor.shape, "F32");
+    for (double& v : values) {
+      int exponent = 0;
+      const double mantissa = std::frexp(v, &exponent);
+      v = std::ldexp(std::nearbyint(std::ldexp(mantissa, 8)), exponent - 8);
+    }
+    tensor = lbmpc::make_real_tensor(tensor.shape, values, "F32");
+  }
+  lbmpc::write_safetensors(rounded_path, tensors, file.metadata());
+}
+
+TEST_P(LstmSizes, BfloatSixteenComputesTheModelWithRoundedWeights) {
+  const Size s = GetParam();
+  TempDir dir;
+  Lstm::random(metadata(s.feature_set, s.nx, s.window, s.hidden, s.layers), 7).save(dir.file("m.safetensors"));
+  write_rounded_copy(dir.file("m.safetensors"), dir.file("rounded.safetensors"));
+  Lstm lstm = Lstm::load(dir.file("m.safetensors"), lbmpc::LstmPrecision::bfloat16);
+  EXPECT_EQ(lstm.precision(), lbmpc::LstmPrecision::bfloat16);
+  double largest_rounding_effect = 0.0;
+  for (unsigned k = 0; k < 3; ++k) {
+    const Eigen::MatrixXd w = random_window(s.window, lstm.n_in(), k);
+    const Eigen::VectorXd expected = reference_forward(dir.file("rounded.safetensors"), w);
+    const Eigen::VectorXd got = lstm.predict(w);
+    EXPECT_LE((got - expected).cwiseAbs().maxCoeff(), 1e-5 * expected.cwiseAbs().maxCoeff());
+    const Eigen::VectorXd exact = reference_forward(dir.file("m.safetensors"), w);
+    largest_rounding_effect = std::max(largest_rounding_effect, (exact - expected).cwiseAbs().maxCoeff() /
+                                                                    expected.cwiseAbs().maxCoeff());
+  }
+  EXPECT_GT(largest_rounding_effect, 1e-5);  // the rounding is visible: the comparison above can tell
+}
+
+TEST(Lstm, ReducedPrecisionModelsCannotBeSavedOrConverted) {
+  TempDir dir;
+  const Lstm full = Lstm::random(metadata("paper", 8, 5, 16, 1), 3);
+  const Lstm reduced = full.with_precision(lbmpc::LstmPrecision::bfloat16);
+  EXPECT_EQ(reduced.precision(), lbmpc::LstmPrecision::bfloat16);
+  EXPECT_LT(reduced.weight_bytes(), full.weight_bytes());
+  EXPECT_THROW(reduced.save(dir.file("r.safetensors")), std::logic_error);
+  EXPECT_THROW(reduced.with_precision(lbmpc::LstmPrecision::float32), std::logic_error);
+}
+
+// Outputs of one window and of a horizon (predict_horizon_stage with the feedback of the "paper" features).
+struct Outputs {
+  Eigen::VectorXd window;
+  Eigen::MatrixXd horizon;
+};
+
+Outputs run_workspace(lbmpc::LstmWorkspace& ws, int count) {
+  const lbmpc::LstmModel& m = ws.model();
+  const int p = m.window();
+  Outputs o{Eigen::VectorXd(m.n_out()), Eigen::MatrixXd(m.n_out(), count)};
+  Eigen::MatrixXd rows = random_window(count + p - 1, m.n_in(), 5);
+  for (int repeat = 0; repeat < 2; ++repeat) {  // a second horizon starts from zero state again
+    Eigen::MatrixXd r = rows;
+    for (int stage = 0; stage < count + p - 1; ++stage) {
+      const int l = ws.predict_horizon_stage(stage, count, r, o.horizon);
+      if (l >= 0 && l + p < r.rows()) r.row(l + p).head(m.n_out()) = o.horizon.col(l).transpose();
+      if (stage == 2) ws.predict_into(rows.topRows(p), o.window);  // between stages: its own state
+    }
+  }
+  return o;
+}
+
+class LstmThreads : public ::testing::TestWithParam<std::tuple<lbmpc::LstmPrecision, int>> {};
+
+// Threaded workspaces split every layer's units between threads: each unit's arithmetic is unchanged, so the
+// results are bit-identical to one thread, for hidden sizes that are and are not multiples of the SIMD width.
+TEST_P(LstmThreads, ResultsAreIdenticalToOneThread) {
+  const auto [precision, hidden] = GetParam();
+  const auto model = Lstm::random(metadata("paper", 8, 5, hidden, 2), 31, 0.1, precision).model();
+  lbmpc::LstmWorkspace one(model, 1);
+  const Outputs expected = run_workspace(one, 20);
+  EXPECT_GT(expected.horizon.cwiseAbs().maxCoeff(), 1e-3);
+  for (const int threads : {2, 3}) {
+    lbmpc::LstmWorkspace many(model, threads);
+    EXPECT_EQ(many.threads(), threads);
+    const Outputs got = run_workspace(many, 20);
+    EXPECT_EQ(got.window, expected.window) << threads << " threads";
+    EXPECT_EQ(got.horizon, expected.horizon) << threads << " threads";
+  }
+}
+
+TEST_P(LstmThreads, ResultsAreIdenticalWhenTheOtherCoreIsBusy) {
+  const auto [precision, hidden] = GetParam();
+  const auto model = Lstm::random(metadata("paper", 8, 5, hidden, 2), 32, 0.1, precision).model();
+  lbmpc::LstmWorkspace one(model, 1);
+  const Outputs expected = run_workspace(one, 12);
+  lbmpc::LstmWorkspace two(model, 2);
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> busy;
+  for (unsigned k = 0; k < std::max(2u, std::thread::hardware_concurrency()); ++k) {
+    busy.emplace_back([&] {
+      volatile unsigned long x = 0;
+      while (!stop.load(std::memory_order_relaxed)) x = x + 1;
+    });
+  }
+  for (int k = 0; k < 3; ++k) {
+    const Outputs got = run_workspace(two, 12);
+    EXPECT_EQ(got.horizon, expected.horizon);
+    EXPECT_EQ(got.window, expected.window);
+  }
+  stop.store(true);
+  for (std::thread& t : busy) t.join();
+}
+
+INSTANTIATE_TEST_SUITE_P(Cases, LstmThreads,
+                         ::testing::Combine(::testing::Values(lbmpc::LstmPrecision::float32,
+                                                              lbmpc::LstmPrecision::bfloat16),
+                                            ::testing::Values(64, 512, 37)),
+                         [](const auto& info) {
+                           return std::string(lbmpc::precision_name(std::get<0>(info.param))) + "_hidden" +
+                                  std::to_string(std::get<1>(info.param));
+                         });
+
+TEST(Lstm, WorkspaceRejectsBadThreadCountsNamingTheField) {
+  const Lstm lstm = Lstm::random(metadata("paper", 8, 5, 16, 1), 3);
+  for (const int threads : {0, -1, lbmpc::LstmLimits::max_threads + 1}) {
+    try {
+      lbmpc::LstmResidualModel model(lstm, threads, "MpcSettings.lstm_threads");
+      FAIL() << threads;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("MpcSettings.lstm_threads"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(Lstm, PredictRejectsBadWindows) {

@@ -1,6 +1,6 @@
-// Lstm::predict_into allocates nothing. This file is built in its own executable with EIGEN_RUNTIME_NO_MALLOC and
-// assertions on (see tests/cpp/CMakeLists.txt): an Eigen heap allocation while forbidden aborts the test, and a
-// counting global operator new catches every other C++ allocation.
+// The LSTM's predictions allocate nothing, with every precision and thread count. This file is built in its own
+// executable with EIGEN_RUNTIME_NO_MALLOC and assertions on (see tests/cpp/CMakeLists.txt): an Eigen heap allocation
+// while forbidden aborts the test, and a counting global operator new catches every other C++ allocation.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -8,6 +8,7 @@
 #include <new>
 
 #include "lbmpc/lstm.hpp"
+#include "lbmpc/lstm_residual_model.hpp"
 
 // The replacement operator new/delete pair is malloc/free by design.
 #if defined(__GNUC__) && !defined(__clang__)
@@ -60,35 +61,65 @@ TEST(LstmNoAlloc, GuardsCatchAllocations) {
       "heap allocation is forbidden");
 }
 
+// Every precision and 1 or 2 threads (the worker's loop counts too: operator new is global).
+struct Option {
+  lbmpc::LstmPrecision precision;
+  int threads;
+};
+const Option kOptions[] = {{lbmpc::LstmPrecision::float32, 1},
+                           {lbmpc::LstmPrecision::bfloat16, 1},
+                           {lbmpc::LstmPrecision::float32, 2},
+                           {lbmpc::LstmPrecision::bfloat16, 2}};
+
 TEST(LstmNoAlloc, PredictIntoDoesNotAllocate) {
-  for (const auto& m : {metadata(8, 5, 64, 2), metadata(8, 5, 512, 2), metadata(12, 64, 16, 3),
-                        metadata(4, 1, 8, 1)}) {
-    lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1);
-    const Eigen::MatrixXd history = Eigen::MatrixXd::Random(m.window + 3, lstm.n_in());
-    Eigen::VectorXd out(lstm.n_out());
-    const long before = g_allocations.load();
-    Eigen::internal::set_is_malloc_allowed(false);
-    for (int k = 0; k < 3; ++k) lstm.predict_into(history.middleRows(k, m.window), out);
-    Eigen::internal::set_is_malloc_allowed(true);
-    EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden;
-    EXPECT_TRUE(out.allFinite());
+  for (const Option& option : kOptions) {
+    for (const auto& m : {metadata(8, 5, 64, 2), metadata(8, 5, 512, 2), metadata(12, 64, 16, 3),
+                          metadata(4, 1, 8, 1), metadata(8, 5, 37, 2)}) {
+      const lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1, 1.0, option.precision);
+      lbmpc::LstmResidualModel model(lstm, option.threads);
+      const Eigen::MatrixXd history = Eigen::MatrixXd::Random(m.window + 3, lstm.n_in());
+      Eigen::VectorXd out(lstm.n_out());
+      const long before = g_allocations.load();
+      Eigen::internal::set_is_malloc_allowed(false);
+      for (int k = 0; k < 3; ++k) model.predict_into(history.middleRows(k, m.window), out);
+      Eigen::internal::set_is_malloc_allowed(true);
+      EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden << ", threads " << option.threads;
+      EXPECT_TRUE(out.allFinite());
+    }
+  }
+}
+
+TEST(LstmNoAlloc, HorizonStagesDoNotAllocate) {
+  for (const Option& option : kOptions) {
+    for (const auto& m : {metadata(8, 5, 512, 2), metadata(8, 7, 256, 3), metadata(8, 5, 64, 2)}) {
+      const lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1, 1.0, option.precision);
+      lbmpc::LstmResidualModel model(lstm, option.threads);
+      const int count = 20;
+      const Eigen::MatrixXd rows = Eigen::MatrixXd::Random(count + m.window - 1, lstm.n_in());
+      Eigen::MatrixXd outputs(lstm.n_out(), count);
+      const long before = g_allocations.load();
+      Eigen::internal::set_is_malloc_allowed(false);
+      for (int k = 0; k < 2; ++k) {
+        for (int stage = 0; stage < count + m.window - 1; ++stage) model.predict_horizon_stage(stage, count, rows, outputs);
+      }
+      Eigen::internal::set_is_malloc_allowed(true);
+      EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden << ", threads " << option.threads;
+      EXPECT_TRUE(outputs.allFinite());
+    }
   }
 }
 
 TEST(LstmNoAlloc, AutoregressivePassDoesNotAllocate) {
-  for (const auto& m : {metadata(8, 5, 512, 2), metadata(8, 7, 256, 3), metadata(8, 5, 64, 2)}) {
-    lbmpc::Lstm lstm = lbmpc::Lstm::random(m, 1);
-    const int count = 20;
-    Eigen::MatrixXd rows = Eigen::MatrixXd::Random(count + m.window - 1, lstm.n_in());
-    Eigen::MatrixXd outputs(lstm.n_out(), count);
-    const long before = g_allocations.load();
-    Eigen::internal::set_is_malloc_allowed(false);
-    for (int k = 0; k < 2; ++k) lstm.predict_autoregressive_into(rows, count, 0, outputs);
-    Eigen::internal::set_is_malloc_allowed(true);
-    EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden;
-    EXPECT_EQ(lstm.uses_wavefront(), m.hidden >= 256) << "hidden " << m.hidden;
-    EXPECT_TRUE(outputs.allFinite());
-  }
+  lbmpc::Lstm lstm = lbmpc::Lstm::random(metadata(8, 5, 512, 2), 1);
+  const int count = 20;
+  Eigen::MatrixXd rows = Eigen::MatrixXd::Random(count + 4, lstm.n_in());
+  Eigen::MatrixXd outputs(lstm.n_out(), count);
+  const long before = g_allocations.load();
+  Eigen::internal::set_is_malloc_allowed(false);
+  lstm.predict_autoregressive_into(rows, count, 0, outputs);
+  Eigen::internal::set_is_malloc_allowed(true);
+  EXPECT_EQ(g_allocations.load() - before, 0);
+  EXPECT_TRUE(outputs.allFinite());
 }
 
 }  // namespace

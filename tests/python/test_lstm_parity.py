@@ -84,19 +84,18 @@ def test_random_model_round_trips_through_save(tmp_path):
     assert again.n_in == 14 and again.nx == 6
 
 
-@pytest.mark.parametrize(("hidden", "layers", "wavefront"), [(512, 2, True), (64, 2, False)])
-def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden, layers, wavefront):
+@pytest.mark.parametrize("hidden", [512, 64])
+def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden):
     # The horizon pass of the controller: window l = rows l..l+4, its output fed back into row l+5's dx columns.
     nx, window, count = 8, 5, 12
     torch.manual_seed(hidden)
-    model = ResidualLSTM(nx + 2, nx, hidden=hidden, layers=layers).eval()
+    model = ResidualLSTM(nx + 2, nx, hidden=hidden, layers=2).eval()
     rng = np.random.default_rng(hidden)
     norm = Normalization(
         rng.normal(size=nx + 2), rng.uniform(0.5, 2.0, nx + 2), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
     )
     path = export(model, tmp_path / "m.safetensors", norm, {"nx": nx, "window": window})
     lstm = lbmpc.Lstm.load(path)
-    assert lstm.uses_wavefront == wavefront
     rows = norm.x_mean + norm.x_std * rng.normal(size=(count + window - 1, nx + 2))
     expected_rows, expected = rows.copy(), []
     for stage in range(count):
@@ -109,6 +108,52 @@ def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden, lay
     atol = 1e-5 * np.max(np.abs(expected))
     np.testing.assert_allclose(outputs, expected, rtol=1e-5, atol=atol)
     np.testing.assert_allclose(fed_back, expected_rows, rtol=1e-5, atol=atol)
+
+
+def round_gate_weights_to_bfloat16(model):
+    """PyTorch's own float32 -> bfloat16 rounding (to nearest even) of the LSTM gate weights, in place."""
+    with torch.no_grad():
+        for name, parameter in model.lstm.named_parameters():
+            if name.startswith("weight_"):
+                parameter.copy_(parameter.to(torch.bfloat16).to(torch.float32))
+
+
+@pytest.mark.parametrize(("hidden", "layers", "nx", "window", "feature_set"), CASES[::2])
+def test_bfloat16_matches_pytorch_with_rounded_weights(tmp_path, hidden, layers, nx, window, feature_set):
+    n_in = nx + 2 if feature_set == "paper" else 2 * nx + 2
+    torch.manual_seed(hidden + layers + nx)
+    model = ResidualLSTM(n_in, nx, hidden=hidden, layers=layers).eval()
+    rng = np.random.default_rng(hidden)
+    norm = Normalization(
+        rng.normal(size=n_in), rng.uniform(0.5, 2.0, n_in), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
+    )
+    path = export(model, tmp_path / "m.safetensors", norm,
+                  {"feature_set": feature_set, "nx": nx, "window": window})  # fmt: skip
+    lstm = lbmpc.Lstm.load(path, precision="bfloat16")
+    assert lstm.precision == "bfloat16" and lbmpc.Lstm.load(path).precision == "float32"
+    assert lstm.weight_bytes < lbmpc.Lstm.load(path).weight_bytes
+    windows = [norm.x_mean + norm.x_std * rng.normal(scale=2.0, size=(window, n_in)) for _ in range(5)]
+    unrounded = np.array([torch_reference(model, norm, w) for w in windows])
+    round_gate_weights_to_bfloat16(model)
+    expected = np.array([torch_reference(model, norm, w) for w in windows])
+    got = np.array([lstm.predict(w) for w in windows])
+    # 1e-6 of the outputs' size: the float32 sums differ by about 5e-8 here, while the rounding itself moves the
+    # outputs by 2e-5 .. 7e-4, so the comparison tells the precisions apart.
+    tolerance = 1e-6 * np.max(np.abs(expected))
+    np.testing.assert_allclose(got, expected, rtol=0, atol=tolerance)
+    assert np.max(np.abs(unrounded - expected)) > 10 * tolerance
+
+
+def test_precision_is_checked_and_reduced_models_are_not_saved(tmp_path):
+    with pytest.raises(ValueError, match='precision: expected "float32" or "bfloat16", got "float16"'):
+        lbmpc.Lstm.random(precision="float16")
+    lstm = lbmpc.Lstm.random(nx=8, window=5, hidden=16, layers=1, seed=2)
+    reduced = lstm.with_precision("bfloat16")
+    assert reduced.precision == "bfloat16" and "bfloat16" in repr(reduced)
+    with pytest.raises(RuntimeError, match="float32"):
+        reduced.save(tmp_path / "r.safetensors")
+    with pytest.raises(ValueError, match="Lstm.load: precision"):
+        lbmpc.Lstm.load(tmp_path / "missing.safetensors", precision="int8")
 
 
 def test_autoregressive_pass_rejects_bad_arguments():

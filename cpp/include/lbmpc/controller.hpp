@@ -35,6 +35,7 @@ struct MpcSettings {
   Eigen::Vector2d terminal_input_weight{1e-1, 1e-1};  ///< input weight of the terminal LQR [1/(N m)^2], > 0
   int sqp_iterations = 1;               ///< linearize-condense-solve passes per step (1: real-time iteration)
   bool allow_fingerprint_mismatch = false;  ///< accept an Lstm trained for other nominal parameters
+  int lstm_threads = 1;  ///< threads of the residual LSTM (the caller and lstm_threads - 1 pinned workers), 1..64
   /// After a residual model with the "paper" features ran, prefetch the controller's working set (about 200 KB
   /// at H = 20) into L2 in slices during the linearization (a large model's weights evict it; no effect without one)
   bool prefetch_working_set = true;

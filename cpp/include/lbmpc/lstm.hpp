@@ -1,11 +1,18 @@
 #pragma once
-// Forward pass of the residual LSTM exported by lbmpc.learning.export (PyTorch nn.LSTM + Linear head), float32.
+// The residual LSTM exported by lbmpc.learning.export (PyTorch nn.LSTM + Linear head): a constant, shareable model
+// (LstmModel: metadata, normalization, weights in the kernels' layout and precision), a per-user workspace
+// (LstmWorkspace: buffers, optional worker threads) and Lstm, one of each (the Python lbmpc.Lstm).
 #include <Eigen/Core>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include "lbmpc/lstm_kernels.hpp"
+
 namespace lbmpc {
+
+class WorkerTeam;
 
 /// The sizes a residual LSTM may have (checked at load and by Python's ResidualLSTM, which reads them from here).
 struct LstmLimits {
@@ -13,6 +20,7 @@ struct LstmLimits {
   static constexpr int min_layers = 1, max_layers = 3;     ///< stacked LSTM layers
   static constexpr int min_window = 1, max_window = 64;    ///< p, rows per window
   static constexpr int min_nx = 1, max_nx = 64;            ///< state dimension (n_out)
+  static constexpr int min_threads = 1, max_threads = 64;  ///< threads of one workspace (the caller included)
 };
 
 /// What a weight file says about the model (all checked at load).
@@ -32,97 +40,179 @@ struct LstmMetadata {
 constexpr const char* kLstmFormatName = "lbmpc.residual_lstm";
 constexpr const char* kLstmFormatVersion = "1";
 
-/// Residual LSTM: window (p x n_in raw features) -> z-score -> stacked LSTM -> last hidden state -> Linear ->
-/// inverse z-score -> raw residual dx (n_out). Weights are constant after load; the buffers are per instance, so
-/// predict is not thread-safe on one instance (copy it per thread). Copyable and movable.
-class Lstm {
- public:
-  /// Reads and validates a file written by lbmpc.learning.export (or save()). Throws FileOpenError (unreadable)
+/// The weights as exported, float32 in PyTorch's layout (gate rows [i, f, g, o]; lstm_file.cpp reads and writes them).
+struct LstmParameters {
+  LstmMetadata meta;
+  std::vector<Eigen::MatrixXf> weight_ih;  ///< per layer, 4H x n_in(layer) (n_in, then H)
+  std::vector<Eigen::MatrixXf> weight_hh;  ///< per layer, 4H x H
+  std::vector<Eigen::VectorXf> bias_ih, bias_hh;  ///< per layer, 4H
+  Eigen::MatrixXf head_weight;                    ///< n_out x H
+  Eigen::VectorXf head_bias;                      ///< n_out
+  Eigen::VectorXd x_mean, x_std;                  ///< n_in, feature z-score (std > 0)
+  Eigen::VectorXd y_mean, y_std;                  ///< n_out, target z-score (std > 0)
+
+  /// Reads and validates a file written by lbmpc.learning.export (or write()). Throws FileOpenError (unreadable)
   /// or FileFormatError (any invalid content, naming the file and the problem).
-  static Lstm load(const std::string& path);
+  static LstmParameters read(const std::string& path);
+  /// Writes the format read() reads (biases summed into bias_ih, bias_hh zero).
+  void write(const std::string& path) const;
   /// Random weights U(-1/sqrt(hidden), 1/sqrt(hidden)) and a random normalization (benchmarks, tests). n_in and
   /// n_out may be 0 (derived from feature_set and nx) or must match them. std::invalid_argument if meta is bad.
-  /// output_scale multiplies the drawn output normalization (mean and spread), i.e. every output.
-  static Lstm random(const LstmMetadata& meta, std::uint64_t seed, double output_scale = 1.0);
-  /// Writes the model in the format load() reads (biases summed into bias_ih, bias_hh zero).
-  void save(const std::string& path) const;
+  /// output_scale (> 0) multiplies the drawn output normalization (mean and spread), i.e. every output.
+  static LstmParameters random(const LstmMetadata& meta, std::uint64_t seed, double output_scale = 1.0);
+  /// Throws std::invalid_argument naming the first tensor whose shape does not fit the (valid) metadata.
+  void validate_shapes() const;
+};
+
+/// Residual LSTM, constant: window (p x n_in raw features) -> z-score -> stacked LSTM -> last hidden state ->
+/// Linear -> inverse z-score -> raw residual dx (n_out). Holds each weight once, in the layout of the gate kernel
+/// (lstm_kernels.hpp) and in the precision chosen at construction; immutable, so one instance (behind a
+/// shared_ptr) serves any number of workspaces and threads.
+class LstmModel {
+ public:
+  /// Validates `parameters` (std::invalid_argument) and converts the gate weights to `precision`.
+  LstmModel(const LstmParameters& parameters, LstmPrecision precision);
 
   const LstmMetadata& metadata() const { return meta_; }
+  LstmPrecision precision() const { return precision_; }
   int window() const { return meta_.window; }
   int n_in() const { return meta_.n_in; }
   int n_out() const { return meta_.n_out; }
   int hidden() const { return meta_.hidden; }
   int layers() const { return meta_.layers; }
-  /// Float32 values stored per window prediction (all weight matrices and biases) [bytes].
+  /// Bytes of all weights as stored (gate matrices in the precision, biases and head in float32) [bytes]: what one
+  /// pass over the model reads.
   std::int64_t weight_bytes() const;
-
-  /// raw features (window x n_in, oldest row first) -> raw residual dx (n_out). Checks shape and finiteness
-  /// (std::invalid_argument).
-  Eigen::VectorXd predict(const Eigen::Ref<const Eigen::MatrixXd>& window);
-  /// Same without checks or allocation; `window` may be a row block of a larger column-major matrix.
-  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out);
-
-  /// `count` autoregressive windows over one matrix of raw feature rows (at least count + p - 1 rows, n_in
-  /// columns): window l = rows l .. l+p-1; its output (n_out) goes to outputs.col(l) (n_out x count) and, if row
-  /// l+p exists, into that row's columns feedback_column .. feedback_column+n_out-1 before the row is read.
-  /// Equal, to float rounding, to `count` predict_into calls with that feedback. If a layer is too large for the
-  /// cache the windows run as a wavefront: stage s advances each of the (up to p) windows that read row s by one
-  /// time step, so every weight matrix is read once per stage (count + p - 1 times) instead of about p times per
-  /// window. Checks shapes, ranges and finiteness (std::invalid_argument); allocates nothing after the checks.
-  void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
-                                   Eigen::Ref<Eigen::MatrixXd> outputs);
-  /// Stage `stage` (0 .. count+p-2, called in order; 0 starts a horizon) of the same pass, for rows that are
-  /// completed one at a time (the "state" features need the predicted state of each row): rows 0 .. stage must be
-  /// final. Returns the window that finished (stage - p + 1, its output in outputs.col of it) or -1. No checks.
-  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                            Eigen::Ref<Eigen::MatrixXd> outputs);
-  /// Whether predict_autoregressive_into runs the wavefront (some layer does not fit in the cache).
-  bool uses_wavefront() const { return uses_wavefront_; }
+  /// Multiply-adds of `count` autoregressive windows (the wavefront, no work for the zero first hidden state).
+  std::int64_t horizon_multiply_adds(int count) const;
+  /// The weights in PyTorch's layout, exact for float32; std::logic_error for a reduced precision (its rounded
+  /// weights are not the file's).
+  LstmParameters parameters() const;
 
  private:
+  friend class LstmWorkspace;
   struct Layer {
-    Eigen::MatrixXf w_input;      ///< 4H x n_in(layer), gate rows reordered to [i, f, o, g]
-    Eigen::MatrixXf w_recurrent;  ///< 4H x H, same row order
-    Eigen::VectorXf bias;         ///< 4H, bias_ih + bias_hh, same row order
-    // Fused form of a layer small enough for L2 with H a multiple of the SIMD width U (empty otherwise): rows in
-    // unit-group order, group j = [i, f, o, g] of units jU..jU+U-1, so one group's gates are 4 SIMD packets.
-    Eigen::VectorXf w_input_packed;      ///< 4H * n_in(layer): per group, per input k, its 4U weights of column k
-    Eigen::VectorXf w_recurrent_packed;  ///< 4H * H, same packing
-    Eigen::VectorXf bias_grouped;        ///< 4H, unit-group row order
-    // Row panels of a layer too large for the cache (empty otherwise), for the wavefront: panel b = rows b R ..
-    // b R + R - 1 column after column (R = 64 rows with AVX-512), each panel one contiguous stream.
-    Eigen::VectorXf w_input_panels;      ///< 4H * n_in(layer), layers after the first only
-    Eigen::VectorXf w_recurrent_panels;  ///< 4H * H
+    int input_depth = 0;       ///< n_in(layer): n_in, then H
+    lstm_kernels::GatePanels input;  ///< W_ih in unit-group panels
+    lstm_kernels::GatePanels recurrent;  ///< W_hh in unit-group panels
+    Eigen::VectorXf bias;      ///< 4 padded_hidden, bias_ih + bias_hh in unit-group row order
   };
-  Lstm() = default;
-  void prepare_layers();  ///< fills the fused form of the layers that qualify (after the weights are set)
-  void allocate_buffers();
-  /// One layer in the fused form: layer_input (n_in(layer) x p) -> sequence_ (H x p).
-  void run_grouped_layer(const Layer& layer, const Eigen::MatrixXf& layer_input);
-  /// One wavefront stage on the normalized row input_.col(0): the windows first..last (slots window % p) advance
-  /// one time step through every layer.
-  void run_wavefront_stage(int first_window, int last_window);
-  /// Linear head and inverse z-score of the last layer's hidden state (H) -> raw output (n_out).
-  void head_into(const Eigen::Ref<const Eigen::VectorXf>& last_hidden, Eigen::Ref<Eigen::VectorXd> out);
-
   LstmMetadata meta_;
+  LstmPrecision precision_;
+  int padded_hidden_ = 0;      ///< H rounded up to whole unit groups (the padding units stay exactly zero)
   std::vector<Layer> layers_;
   Eigen::MatrixXf head_weight_;  ///< n_out x H
   Eigen::VectorXf head_bias_;    ///< n_out
   Eigen::VectorXd x_mean_, x_std_, y_mean_, y_std_;
+};
 
-  // Workspace, sized at load.
-  Eigen::MatrixXf input_;        ///< n_in x p, normalized features, one column per time step
-  Eigen::MatrixXf projection_;   ///< 4H x p, input projection plus bias of the current layer
-  Eigen::MatrixXf sequence_;     ///< H x p, hidden states of the current layer
-  Eigen::VectorXf gates_;        ///< 4H
-  Eigen::VectorXf cell_;         ///< H
-  Eigen::VectorXf output_;       ///< n_out, normalized prediction
-  bool uses_wavefront_ = false;
-  // Wavefront state: window l lives in slot l % p; per layer, hidden and cell state of each slot.
-  std::vector<Eigen::MatrixXf> slot_hidden_, slot_cell_;  ///< per layer, H x p
-  Eigen::MatrixXf slot_gates_;                            ///< 4H x p
-  Eigen::VectorXf row_projection_;                        ///< 4H, first layer's input projection of the row
+/// What one user of a model owns: the buffers of a prediction and, with threads > 1, a team of threads - 1 pinned
+/// worker threads that share every layer's unit groups with the caller (created here, stopped and joined by the
+/// destructor; idle workers sleep). Results are bit-identical for any number of threads, and identical between
+/// predict_into and the horizon stages. Not copyable; one caller at a time.
+class LstmWorkspace {
+ public:
+  /// threads: LstmLimits (std::invalid_argument naming `threads_field`, e.g. "MpcSettings.lstm_threads").
+  explicit LstmWorkspace(std::shared_ptr<const LstmModel> model, int threads = 1,
+                         const char* threads_field = "threads");
+  ~LstmWorkspace();
+  LstmWorkspace(const LstmWorkspace&) = delete;
+  LstmWorkspace& operator=(const LstmWorkspace&) = delete;
+
+  const LstmModel& model() const { return *model_; }
+  const std::shared_ptr<const LstmModel>& shared_model() const { return model_; }
+  int threads() const;
+
+  /// raw features (window x n_in, oldest row first; may be a row block of a larger column-major matrix) -> raw
+  /// residual dx (n_out). No checks, no allocation.
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out);
+  /// Stage `stage` (0 .. count+p-2, called in order; 0 starts a horizon) of `count` autoregressive windows over
+  /// `rows` (window l = rows l .. l+p-1; rows 0 .. stage must be final): every window that reads row `stage`
+  /// advances one time step through every layer (a wavefront: each weight matrix is read once per stage). Returns
+  /// the window that finished (stage - p + 1, its output in outputs.col of it, n_out x count) or -1. count <= the
+  /// horizon it was sized for is not required; no checks, no allocation.
+  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                            Eigen::Ref<Eigen::MatrixXd> outputs);
+
+ private:
+  struct Phase;
+  /// Hidden and cell states of up to p windows (window l of a horizon in slot l % p), per layer.
+  struct Recurrence {
+    std::vector<Eigen::MatrixXf> hidden[2];  ///< padded_hidden x p; [stage % 2] written, the other read
+    std::vector<Eigen::MatrixXf> cell;       ///< padded_hidden x p
+  };
+  static void run_phase_chunk(void* phase, int chunk);
+  void run_phase(Phase& phase);
+  int run_stage(Recurrence& state, int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// The z-scored row `row` of `rows` as floats into input_.
+  void normalize_row(const Eigen::Ref<const Eigen::MatrixXd>& rows, int row);
+  void head_into(const float* last_hidden, Eigen::Ref<Eigen::VectorXd> out);
+
+  std::shared_ptr<const LstmModel> model_;
+  std::unique_ptr<WorkerTeam> team_;  ///< null with one thread
+  int chunk_groups_ = 1;              ///< unit groups per chunk of work
+  // Buffers, sized for the model.
+  Eigen::VectorXf input_;        ///< n_in, the normalized feature row of the stage
+  Eigen::MatrixXf gates_;        ///< 4 padded_hidden x p, gate pre-activations of a phase, unit-group row order
+  Recurrence horizon_state_;     ///< of predict_horizon_stage
+  Recurrence window_state_;      ///< of predict_into (so that it may run between the stages of a horizon)
+  Eigen::VectorXf head_output_;  ///< n_out
+  std::unique_ptr<Phase> phase_;
+};
+
+/// One model and one single-thread workspace: the Python lbmpc.Lstm, tests and benchmarks. A copy shares the model
+/// and gets its own workspace.
+class Lstm {
+ public:
+  /// LstmParameters::read, then the gate weights in `precision` (FileOpenError, FileFormatError).
+  static Lstm load(const std::string& path, LstmPrecision precision = LstmPrecision::float32);
+  /// LstmParameters::random in `precision`.
+  static Lstm random(const LstmMetadata& meta, std::uint64_t seed, double output_scale = 1.0,
+                     LstmPrecision precision = LstmPrecision::float32);
+  explicit Lstm(std::shared_ptr<const LstmModel> model);
+  Lstm(const Lstm& other);
+  Lstm& operator=(const Lstm& other);
+  Lstm(Lstm&&) noexcept = default;
+  Lstm& operator=(Lstm&&) noexcept = default;
+  ~Lstm();
+
+  /// The same weights in another precision (from this model's float32 weights: std::logic_error otherwise).
+  Lstm with_precision(LstmPrecision precision) const;
+  /// Writes the model in the format load() reads; std::logic_error unless the precision is float32.
+  void save(const std::string& path) const;
+
+  const std::shared_ptr<const LstmModel>& model() const { return model_; }
+  const LstmMetadata& metadata() const { return model_->metadata(); }
+  LstmPrecision precision() const { return model_->precision(); }
+  int window() const { return model_->window(); }
+  int n_in() const { return model_->n_in(); }
+  int n_out() const { return model_->n_out(); }
+  int hidden() const { return model_->hidden(); }
+  int layers() const { return model_->layers(); }
+  std::int64_t weight_bytes() const { return model_->weight_bytes(); }  ///< LstmModel::weight_bytes [bytes]
+
+  /// raw features (window x n_in, oldest row first) -> raw residual dx (n_out). Checks shape and finiteness
+  /// (std::invalid_argument).
+  Eigen::VectorXd predict(const Eigen::Ref<const Eigen::MatrixXd>& window);
+  /// LstmWorkspace::predict_into (no checks, no allocation).
+  void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out);
+  /// `count` autoregressive windows over one matrix of raw feature rows (at least count + p - 1 rows, n_in
+  /// columns): window l = rows l .. l+p-1; its output (n_out) goes to outputs.col(l) (n_out x count) and, if row
+  /// l+p exists, into that row's columns feedback_column .. feedback_column+n_out-1 before the row is read.
+  /// Identical to `count` predict_into calls with that feedback. Checks shapes, ranges and finiteness
+  /// (std::invalid_argument); allocates nothing after the checks.
+  void predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
+                                   Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// LstmWorkspace::predict_horizon_stage.
+  int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                            Eigen::Ref<Eigen::MatrixXd> outputs);
+  /// Always true: the horizon runs as a wavefront for every size (kept for existing callers).
+  bool uses_wavefront() const { return true; }
+
+ private:
+  std::shared_ptr<const LstmModel> model_;
+  std::unique_ptr<LstmWorkspace> workspace_;
 };
 
 }  // namespace lbmpc

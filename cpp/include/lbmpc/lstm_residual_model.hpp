@@ -1,25 +1,30 @@
 #pragma once
+#include <memory>
+
 #include "lbmpc/lstm.hpp"
 #include "lbmpc/residual_model.hpp"
 
 namespace lbmpc {
 
-/// The residual LSTM (lbmpc::Lstm, its own copy of the weights and buffers) as a ResidualModel.
+/// The residual LSTM as a ResidualModel: the Lstm's constant model (shared, not copied) and a workspace of its own
+/// with `threads` threads (the caller and threads - 1 pinned workers, LstmWorkspace).
 class LstmResidualModel : public ResidualModel {
  public:
-  explicit LstmResidualModel(const Lstm& lstm);
+  /// threads: LstmLimits (std::invalid_argument naming `threads_field`).
+  explicit LstmResidualModel(const Lstm& lstm, int threads = 1, const char* threads_field = "lstm_threads");
   const ResidualModelInfo& info() const override { return info_; }
   void predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) override {
-    lstm_.predict_into(window, out);
+    workspace_.predict_into(window, out);
   }
-  /// The Lstm's own stages (a wavefront over the windows for a model too large for the cache).
+  /// The LSTM's wavefront: every window that reads row `stage` advances at once.
   int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
                             Eigen::Ref<Eigen::MatrixXd> outputs) override {
-    return lstm_.predict_horizon_stage(stage, count, rows, outputs);
+    return workspace_.predict_horizon_stage(stage, count, rows, outputs);
   }
+  const LstmWorkspace& workspace() const { return workspace_; }
 
  private:
-  Lstm lstm_;
+  LstmWorkspace workspace_;
   ResidualModelInfo info_;
 };
 

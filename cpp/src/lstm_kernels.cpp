@@ -1,0 +1,186 @@
+#include "lbmpc/lstm_kernels.hpp"
+
+#include <cmath>
+#include <cstdlib>
+#include <new>
+#include <sstream>
+#include <stdexcept>
+
+namespace lbmpc {
+
+const char* precision_name(LstmPrecision precision) {
+  return precision == LstmPrecision::bfloat16 ? "bfloat16" : "float32";
+}
+
+LstmPrecision parse_precision(const std::string& name, const char* field) {
+  for (const LstmPrecision p : {LstmPrecision::float32, LstmPrecision::bfloat16}) {
+    if (name == precision_name(p)) return p;
+  }
+  throw std::invalid_argument(std::string(field) + ": expected \"float32\" or \"bfloat16\", got \"" + name + "\"");
+}
+
+namespace lstm_kernels {
+
+namespace {
+
+using Eigen::Index;
+using namespace Eigen::internal;
+
+// One panel column's 2P weights as two float packets (rows 0..P-1 and P..2P-1).
+inline void load_pair(const float* p, Packet& low, Packet& high) {
+  low = ploadu<Packet>(p);
+  high = ploadu<Packet>(p + kGroupUnits);
+}
+inline void load_pair(const std::uint16_t* p, Packet& low, Packet& high) { load_bfloat16_pair(p, low, high); }
+
+// out(:, c) += W x_c for Columns columns: the 2P rows of one panel, depth weights per row.
+template <typename Weight, int Columns>
+void accumulate_columns(const Weight* panel, Index depth, const float* const* x, float* out, Index out_stride) {
+  Packet acc[Columns][2];
+  for (int c = 0; c < Columns; ++c) {
+    acc[c][0] = ploadu<Packet>(out + c * out_stride);
+    acc[c][1] = ploadu<Packet>(out + c * out_stride + kGroupUnits);
+  }
+  for (Index k = 0; k < depth; ++k, panel += kPanelRows) {
+    Packet low, high;
+    load_pair(panel, low, high);
+    for (int c = 0; c < Columns; ++c) {
+      const Packet xk = pset1<Packet>(x[c][k]);
+      acc[c][0] = pmadd(low, xk, acc[c][0]);
+      acc[c][1] = pmadd(high, xk, acc[c][1]);
+    }
+  }
+  for (int c = 0; c < Columns; ++c) {
+    pstoreu(out + c * out_stride, acc[c][0]);
+    pstoreu(out + c * out_stride + kGroupUnits, acc[c][1]);
+  }
+}
+
+// accumulate_columns with Columns = columns (1 .. MaxColumns), chosen at run time.
+template <typename Weight, int MaxColumns>
+void accumulate_dispatch(const Weight* panel, Index depth, const float* const* x, int columns, float* out,
+                         Index out_stride) {
+  if (columns == MaxColumns) {
+    accumulate_columns<Weight, MaxColumns>(panel, depth, x, out, out_stride);
+  } else if constexpr (MaxColumns > 1) {
+    accumulate_dispatch<Weight, MaxColumns - 1>(panel, depth, x, columns, out, out_stride);
+  }
+}
+
+// Any number of columns, kMaxColumns at a time.
+template <typename Weight>
+void accumulate_panel(const void* panel, Index depth, const float* const* x, int columns, float* out,
+                      Index out_stride) {
+  const Weight* weights = static_cast<const Weight*>(panel);
+  for (int c0 = 0; c0 < columns; c0 += kMaxColumns) {
+    const int n = std::min(kMaxColumns, columns - c0);
+    accumulate_dispatch<Weight, kMaxColumns>(weights, depth, x + c0, n, out + c0 * out_stride, out_stride);
+  }
+}
+
+}  // namespace
+
+std::uint16_t to_bfloat16(float value) {
+  std::uint32_t word;
+  std::memcpy(&word, &value, sizeof(word));
+  word += 0x7FFFu + ((word >> 16) & 1u);  // round to nearest, ties to even
+  const auto bits = static_cast<std::uint16_t>(word >> 16);
+  if (!std::isfinite(from_bfloat16(bits))) {
+    std::ostringstream s;
+    s << "to_bfloat16: " << value << " is not finite in bfloat16";
+    throw std::invalid_argument(s.str());
+  }
+  return bits;
+}
+
+void AlignedFree::operator()(void* p) const { std::free(p); }
+
+void* allocate_aligned(std::size_t bytes) {
+  constexpr std::size_t line = 64;
+  void* p = std::aligned_alloc(line, (bytes + line - 1) / line * line + line);
+  if (!p) throw std::bad_alloc();
+  return p;
+}
+
+GatePanels::GatePanels(const Eigen::MatrixXf& matrix, int hidden, int padded_hidden, LstmPrecision precision)
+    : precision_(precision),
+      depth_(matrix.cols()),
+      groups_(padded_hidden / kGroupUnits),
+      value_bytes_(precision == LstmPrecision::float32 ? sizeof(float) : sizeof(std::uint16_t)) {
+  if (matrix.rows() != 4 * hidden || padded_hidden < hidden || padded_hidden % kGroupUnits != 0) {
+    throw std::invalid_argument("GatePanels: expected 4 hidden rows and a padded hidden of whole groups");
+  }
+  const std::size_t count = static_cast<std::size_t>(groups_) * 2 * static_cast<std::size_t>(depth_) * kPanelRows;
+  values_.reset(static_cast<unsigned char*>(allocate_aligned(count * value_bytes_)));
+  // Value of panel `panel` (0: gates i, f; 1: g, o) of group j, column k, storage position i.
+  const auto value = [&](int j, int panel, Index k, int i) -> float {
+    const int row = storage_row(precision, i);
+    const int gate = 2 * panel + row / kGroupUnits, unit = j * kGroupUnits + row % kGroupUnits;
+    return unit < hidden ? matrix(gate * hidden + unit, k) : 0.0f;
+  };
+  std::size_t n = 0;
+  float* f32 = reinterpret_cast<float*>(values_.get());
+  std::uint16_t* bf16 = reinterpret_cast<std::uint16_t*>(values_.get());
+  for (int j = 0; j < groups_; ++j) {
+    for (int panel = 0; panel < 2; ++panel) {
+      for (Index k = 0; k < depth_; ++k) {
+        for (int i = 0; i < kPanelRows; ++i, ++n) {
+          if (precision == LstmPrecision::float32) {
+            f32[n] = value(j, panel, k, i);
+          } else {
+            bf16[n] = to_bfloat16(value(j, panel, k, i));
+          }
+        }
+      }
+    }
+  }
+  accumulate_ = precision == LstmPrecision::float32 ? &accumulate_panel<float> : &accumulate_panel<std::uint16_t>;
+}
+
+std::int64_t GatePanels::bytes() const {
+  return static_cast<std::int64_t>(groups_) * 2 * depth_ * kPanelRows * static_cast<std::int64_t>(value_bytes_);
+}
+
+Eigen::MatrixXf GatePanels::unpack(int hidden) const {
+  Eigen::MatrixXf matrix(4 * hidden, depth_);
+  std::size_t n = 0;
+  const float* f32 = reinterpret_cast<const float*>(values_.get());
+  const std::uint16_t* bf16 = reinterpret_cast<const std::uint16_t*>(values_.get());
+  for (int j = 0; j < groups_; ++j) {
+    for (int panel = 0; panel < 2; ++panel) {
+      for (Index k = 0; k < depth_; ++k) {
+        for (int i = 0; i < kPanelRows; ++i, ++n) {
+          const int row = storage_row(precision_, i);
+          const int gate = 2 * panel + row / kGroupUnits, unit = j * kGroupUnits + row % kGroupUnits;
+          if (unit < hidden) {
+            matrix(gate * hidden + unit, k) = precision_ == LstmPrecision::float32 ? f32[n] : from_bfloat16(bf16[n]);
+          }
+        }
+      }
+    }
+  }
+  return matrix;
+}
+
+void GatePanels::accumulate(int group, const float* const* x, int columns, float* gates,
+                            Eigen::Index gate_stride) const {
+  const std::size_t panel_values = static_cast<std::size_t>(depth_) * kPanelRows;
+  const unsigned char* base = values_.get() + static_cast<std::size_t>(group) * 2 * panel_values * value_bytes_;
+  accumulate_(base, depth_, x, columns, gates, gate_stride);
+  accumulate_(base + panel_values * value_bytes_, depth_, x, columns, gates + kPanelRows, gate_stride);
+}
+
+void update_cell(const float* gates, bool zero_state, float* cell, float* hidden) {
+  const scalar_logistic_op<float> logistic;
+  const Packet input = logistic.packetOp(ploadu<Packet>(gates));
+  const Packet forget = logistic.packetOp(ploadu<Packet>(gates + kGroupUnits));
+  const Packet candidate = ptanh(ploadu<Packet>(gates + 2 * kGroupUnits));
+  const Packet output = logistic.packetOp(ploadu<Packet>(gates + 3 * kGroupUnits));
+  const Packet ig = pmul(input, candidate);
+  const Packet c = zero_state ? ig : pmadd(forget, ploadu<Packet>(cell), ig);
+  pstoreu(cell, c);
+  pstoreu(hidden, pmul(output, ptanh(c)));
+}
+
+}  // namespace lstm_kernels
+}  // namespace lbmpc
