@@ -2,7 +2,7 @@
 //   bytes: every weight a pass must read / the read bandwidth measured on a buffer of the model's size with as many
 //          threads (each reading its share), and
 //   multiply-adds: the pass's multiply-adds / (threads x the float32 FMA rate measured on one core).
-// Passes: one window (predict_into), and one horizon of H windows (the controller's predict_horizon_stage for every
+// Passes: one window (predict_into, layer by layer), and one horizon of H windows (the controller's predict_horizon_stage for every
 // stage, the outputs fed back as the "paper" features do). Times are the best and the median of many repetitions
 // (the machine is shared). Prints one JSON object.
 //
@@ -290,8 +290,10 @@ int main(int argc, char** argv) {
         for (int k = 0; k < 3; ++k) pass();
         const int horizon_repetitions = std::clamp(static_cast<int>(1.0 / (horizon * w.median)), 21, 2000);
         const Timing h = time_calls(pass, horizon_repetitions);
-        // Bounds: each stage reads every weight once (a window: p stages); multiply-adds at the FMA rate.
-        const double window_bytes_bound = p * bytes / bandwidth;
+        // Bounds: a window reads each W_ih once and each W_hh p - 1 times (zero first state), a horizon stage every
+        // weight once; multiply-adds at the FMA rate of every thread.
+        const double recurrent_bytes = static_cast<double>(model->recurrent_weight_bytes());
+        const double window_bytes_bound = (bytes + (p - 2) * recurrent_bytes) / bandwidth;
         const double horizon_bytes_bound = (p - 1 + horizon) * bytes / bandwidth;
         const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / (threads * fma_rate);
         const double horizon_mac_bound =

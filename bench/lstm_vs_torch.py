@@ -5,7 +5,8 @@
 Builds ResidualLSTM models (hidden 64 and 512, 2 layers, p = 5, n_in = 10) with seeded random weights, exports
 them, times them in PyTorch (torch.set_num_threads(1), torch.inference_mode, eval mode, one (1, 5, 10) window,
 normalization not included) and through lbmpc.Lstm.predict, then runs the C++ benchmark `lstm_latency` on the
-exported files (predict_into, normalization included) and prints one JSON object with the times and the ratio.
+exported files (predict_into, float32, one thread, normalization included) and prints one JSON object with the times
+and the ratio.
 Times are the best of many blocks of about 1 ms (the machine is shared); medians are printed beside them.
 """
 
@@ -68,27 +69,28 @@ def main() -> int:
         loaded = [lbmpc.Lstm.load(p) for p in paths]
         binding_us = [latency_us(lambda lstm=lstm: lstm.predict(raw)) for lstm in loaded]
         run = subprocess.run(
-            [str(args.build / "bench" / "lstm_latency"), *map(str, paths)], capture_output=True, text=True, check=True
+            [str(args.build / "bench" / "lstm_latency"), "--threads", "1", "--precision", "float32", *map(str, paths)],
+            capture_output=True,
+            text=True,
+            check=True,
         )
         cpp = json.loads(run.stdout)
     for k, hidden in enumerate((64, 512)):
-        c = cpp["models"][k]
+        c = cpp["runs"][k]["window_us"]
         results.append(
             {
                 "hidden": hidden,
-                "cpp_predict_into_us": c["predict_us"],
-                "cpp_predict_into_median_us": c["predict_median_us"],
+                "cpp_predict_into_us": c["best"],
+                "cpp_predict_into_median_us": c["median"],
                 "cpp_from_python_predict_us": round(binding_us[k][0], 3),
                 "torch_us": round(torch_us[k][0], 3),
                 "torch_median_us": round(torch_us[k][1], 3),
-                "torch_over_cpp": round(torch_us[k][0] / c["predict_us"], 2),
-                "streaming_bound_us": c["streaming_bound_us"],
-                "cpp_over_bound": c["ratio_to_bound"],
-                "weights_once_bound_us": c["weights_once_bound_us"],
+                "torch_over_cpp": round(torch_us[k][0] / c["best"], 2),
+                "bytes_bound_us": c["bytes_bound"],
+                "mac_bound_us": c["mac_bound"],
             }
         )
-    report = {k: cpp[k] for k in ("read_bandwidth_GBps", "bound_bandwidth_GBps")}
-    print(json.dumps(report | {"models": results}, indent=2))
+    print(json.dumps({"machine": cpp["machine"], "models": results}, indent=2))
     return 0
 
 

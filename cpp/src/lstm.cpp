@@ -112,6 +112,12 @@ std::int64_t LstmModel::weight_bytes() const {
   return bytes;
 }
 
+std::int64_t LstmModel::recurrent_weight_bytes() const {
+  std::int64_t bytes = 0;
+  for (const Layer& layer : layers_) bytes += layer.recurrent.bytes();
+  return bytes;
+}
+
 std::int64_t LstmModel::horizon_multiply_adds(int count) const {
   const std::int64_t h4 = 4 * static_cast<std::int64_t>(meta_.hidden), p = meta_.window;
   const std::int64_t stages = count + p - 1;
@@ -158,18 +164,21 @@ LstmParameters LstmModel::parameters() const {
 
 // ---- LstmWorkspace ------------------------------------------------------------------------------------------------
 
-// One layer's step for `columns` windows (a wavefront stage, or one time step of a single window): what each chunk
-// of unit groups needs. Column c = one window at one time step; its gate pre-activations go to gates column c.
+// Work on one layer for `columns` columns (a column: one window at one time step), split into chunks of unit
+// groups. A wavefront stage does all three parts at once; a single window projects its p inputs in one phase, then
+// takes its p recurrent steps one phase each. Column c's gate pre-activations are column c of `gates`.
 struct LstmWorkspace::Phase {
   const LstmModel::Layer* layer = nullptr;
-  int columns = 0;            ///< windows advanced
-  int recurrent_columns = 0;  ///< the first recurrent_columns have a previous hidden state (the others start at 0)
-  bool shared_input = false;  ///< every column has the same input (the first layer's row): projected once
-  const float* input[LstmLimits::max_window] = {};        ///< per column, the layer's input (input_depth floats)
-  const float* hidden_in[LstmLimits::max_window] = {};    ///< per column, the previous hidden state
-  float* cell[LstmLimits::max_window] = {};               ///< per column, the cell state (in place)
-  float* hidden_out[LstmLimits::max_window] = {};         ///< per column, the new hidden state
-  float* gates = nullptr;                                 ///< 4 padded_hidden x columns
+  int columns = 0;
+  bool project = false;       ///< gates = bias + W_ih input (else the gates already hold that)
+  bool shared_input = false;  ///< every column has the same input (the first layer's row in a stage): projected once
+  int recurrent_columns = 0;  ///< gates += W_hh hidden_in for the first recurrent_columns (the others start at 0)
+  bool update_cells = false;  ///< the cell update: cell (in place) and hidden_out
+  const float* input[LstmLimits::max_window] = {};      ///< per column, the layer's input (input_depth floats)
+  const float* hidden_in[LstmLimits::max_window] = {};  ///< per column, the previous hidden state
+  float* cell[LstmLimits::max_window] = {};             ///< per column, the cell state
+  float* hidden_out[LstmLimits::max_window] = {};       ///< per column, the new hidden state
+  float* gates = nullptr;                               ///< 4 padded_hidden x columns, column stride gate_stride
   Eigen::Index gate_stride = 0;
   int groups = 0, chunk_groups = 1;
 };
@@ -177,20 +186,26 @@ struct LstmWorkspace::Phase {
 void LstmWorkspace::run_phase_chunk(void* context, int chunk) {
   const Phase& ph = *static_cast<const Phase*>(context);
   const LstmModel::Layer& layer = *ph.layer;
-  const int first = chunk * ph.chunk_groups, last = std::min(ph.groups, first + ph.chunk_groups);
+  const int first = chunk * ph.chunk_groups, groups = std::min(ph.groups - first, ph.chunk_groups);
   constexpr int group_rows = 4 * kGroupUnits;
-  for (int j = first; j < last; ++j) {
-    float* gates = ph.gates + j * group_rows;
+  const int rows = groups * group_rows;
+  float* gates = ph.gates + first * group_rows;
+  if (ph.project) {
     const int projected = ph.shared_input ? 1 : ph.columns;
     for (int c = 0; c < projected; ++c) {
-      std::copy_n(layer.bias.data() + j * group_rows, group_rows, gates + c * ph.gate_stride);
+      std::copy_n(layer.bias.data() + first * group_rows, rows, gates + c * ph.gate_stride);
     }
-    layer.input.accumulate(j, ph.input, projected, gates, ph.gate_stride);
-    for (int c = projected; c < ph.columns; ++c) std::copy_n(gates, group_rows, gates + c * ph.gate_stride);
-    if (ph.recurrent_columns > 0) layer.recurrent.accumulate(j, ph.hidden_in, ph.recurrent_columns, gates, ph.gate_stride);
-    for (int c = 0; c < ph.columns; ++c) {
-      lstm_kernels::update_cell(gates + c * ph.gate_stride, c >= ph.recurrent_columns, ph.cell[c] + j * kGroupUnits,
-                                ph.hidden_out[c] + j * kGroupUnits);
+    layer.input.accumulate(first, groups, ph.input, projected, gates, ph.gate_stride);
+    for (int c = projected; c < ph.columns; ++c) std::copy_n(gates, rows, gates + c * ph.gate_stride);
+  }
+  if (ph.recurrent_columns > 0) {
+    layer.recurrent.accumulate(first, groups, ph.hidden_in, ph.recurrent_columns, gates, ph.gate_stride);
+  }
+  if (!ph.update_cells) return;
+  for (int c = 0; c < ph.columns; ++c) {
+    for (int j = first; j < first + groups; ++j) {
+      lstm_kernels::update_cell(ph.gates + j * group_rows + c * ph.gate_stride, c >= ph.recurrent_columns,
+                                ph.cell[c] + j * kGroupUnits, ph.hidden_out[c] + j * kGroupUnits);
     }
   }
 }
@@ -206,6 +221,7 @@ LstmWorkspace::LstmWorkspace(std::shared_ptr<const LstmModel> model, int threads
   const int p = m.window(), hp = m.padded_hidden_;
   chunk_groups_ = std::max(1, kChunkUnits / kGroupUnits);
   input_ = Eigen::VectorXf::Zero(m.n_in());
+  window_inputs_ = Eigen::MatrixXf::Zero(m.n_in(), p);
   gates_ = Eigen::MatrixXf::Zero(4 * hp, p);
   for (Recurrence* state : {&horizon_state_, &window_state_}) {
     const auto layers = static_cast<std::size_t>(m.layers());
@@ -224,7 +240,6 @@ int LstmWorkspace::threads() const { return team_ ? team_->threads() : 1; }
 void LstmWorkspace::run_phase(Phase& phase) {
   phase.groups = model_->padded_hidden_ / kGroupUnits;
   phase.chunk_groups = chunk_groups_;
-  phase.gates = gates_.data();
   phase.gate_stride = gates_.rows();
   const int chunks = (phase.groups + chunk_groups_ - 1) / chunk_groups_;
   if (team_) {
@@ -254,9 +269,41 @@ int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<
 }
 
 void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) {
-  // One window is a horizon of one: its p stages (the same arithmetic as in any horizon).
-  Eigen::Map<Eigen::MatrixXd> single(out.data(), out.size(), 1);
-  for (int stage = 0; stage < model_->window(); ++stage) run_stage(window_state_, stage, 1, window, single);
+  // Layer by layer: all p inputs projected at once (each weight of W_ih read once), then the p recurrent steps.
+  // Column for column the same arithmetic as the horizon stages.
+  const LstmModel& m = *model_;
+  const int p = m.window();
+  Eigen::MatrixXf& inputs = window_inputs_;
+  for (int t = 0; t < p; ++t) {
+    normalize_row(window, t);
+    inputs.col(t) = input_;
+  }
+  Phase& ph = *phase_;
+  for (std::size_t l = 0; l < m.layers_.size(); ++l) {
+    ph.layer = &m.layers_[l];
+    const Eigen::MatrixXf& below = l == 0 ? inputs : window_state_.hidden[0][l - 1];
+    Eigen::MatrixXf& sequence = window_state_.hidden[0][l];
+    ph.columns = p;
+    ph.project = true;
+    ph.shared_input = false;
+    ph.recurrent_columns = 0;
+    ph.update_cells = false;
+    ph.gates = gates_.data();
+    for (int t = 0; t < p; ++t) ph.input[t] = below.col(t).data();
+    run_phase(ph);
+    ph.columns = 1;
+    ph.project = false;
+    ph.update_cells = true;
+    ph.cell[0] = window_state_.cell[l].data();
+    for (int t = 0; t < p; ++t) {
+      ph.recurrent_columns = t > 0 ? 1 : 0;
+      ph.gates = gates_.col(t).data();
+      ph.hidden_in[0] = t > 0 ? sequence.col(t - 1).data() : nullptr;
+      ph.hidden_out[0] = sequence.col(t).data();
+      run_phase(ph);
+    }
+  }
+  head_into(window_state_.hidden[0].back().col(p - 1).data(), out);
   end_of_wide_vector_code();
 }
 
@@ -271,7 +318,10 @@ int LstmWorkspace::run_stage(Recurrence& state, int stage, int count, const Eige
   normalize_row(rows, stage);
   Phase& ph = *phase_;
   ph.columns = last - first + 1;
+  ph.project = true;
   ph.recurrent_columns = ph.columns - (stage < count ? 1 : 0);
+  ph.update_cells = true;
+  ph.gates = gates_.data();
   for (std::size_t l = 0; l < m.layers_.size(); ++l) {
     ph.layer = &m.layers_[l];
     ph.shared_input = l == 0;

@@ -33,48 +33,78 @@ inline void load_pair(const float* p, Packet& low, Packet& high) {
 }
 inline void load_pair(const std::uint16_t* p, Packet& low, Packet& high) { load_bfloat16_pair(p, low, high); }
 
-// out(:, c) += W x_c for Columns columns: the 2P rows of one panel, depth weights per row.
-template <typename Weight, int Columns>
-void accumulate_columns(const Weight* panel, Index depth, const float* const* x, float* out, Index out_stride) {
-  Packet acc[Columns][2];
-  for (int c = 0; c < Columns; ++c) {
-    acc[c][0] = ploadu<Packet>(out + c * out_stride);
-    acc[c][1] = ploadu<Packet>(out + c * out_stride + kGroupUnits);
-  }
-  for (Index k = 0; k < depth; ++k, panel += kPanelRows) {
-    Packet low, high;
-    load_pair(panel, low, high);
+// out_r(:, c) += W_r x_c for Panels consecutive panels r (panel r at panels + r * panel_values, its 2P output rows
+// at out + r * 2P) and Columns columns c (column stride out_stride). Each row's sum runs over k in order whatever
+// Panels and Columns; several panels at once give one or two columns enough independent accumulators to keep the
+// FMA units busy (their latency is several cycles).
+template <typename Weight, int Columns, int Panels>
+void accumulate_columns(const Weight* panels, Index panel_values, Index depth, const float* const* x, float* out,
+                        Index out_stride) {
+  Packet acc[Panels][Columns][2];
+  for (int r = 0; r < Panels; ++r) {
     for (int c = 0; c < Columns; ++c) {
-      const Packet xk = pset1<Packet>(x[c][k]);
-      acc[c][0] = pmadd(low, xk, acc[c][0]);
-      acc[c][1] = pmadd(high, xk, acc[c][1]);
+      acc[r][c][0] = ploadu<Packet>(out + r * kPanelRows + c * out_stride);
+      acc[r][c][1] = ploadu<Packet>(out + r * kPanelRows + c * out_stride + kGroupUnits);
     }
   }
-  for (int c = 0; c < Columns; ++c) {
-    pstoreu(out + c * out_stride, acc[c][0]);
-    pstoreu(out + c * out_stride + kGroupUnits, acc[c][1]);
+  for (Index k = 0; k < depth; ++k) {
+    Packet xk[Columns];
+    for (int c = 0; c < Columns; ++c) xk[c] = pset1<Packet>(x[c][k]);
+    for (int r = 0; r < Panels; ++r) {
+      Packet low, high;
+      load_pair(panels + r * panel_values + k * kPanelRows, low, high);
+      for (int c = 0; c < Columns; ++c) {
+        acc[r][c][0] = pmadd(low, xk[c], acc[r][c][0]);
+        acc[r][c][1] = pmadd(high, xk[c], acc[r][c][1]);
+      }
+    }
+  }
+  for (int r = 0; r < Panels; ++r) {
+    for (int c = 0; c < Columns; ++c) {
+      pstoreu(out + r * kPanelRows + c * out_stride, acc[r][c][0]);
+      pstoreu(out + r * kPanelRows + c * out_stride + kGroupUnits, acc[r][c][1]);
+    }
   }
 }
 
-// accumulate_columns with Columns = columns (1 .. MaxColumns), chosen at run time.
+// accumulate_columns for one panel with Columns = columns (1 .. MaxColumns), chosen at run time.
 template <typename Weight, int MaxColumns>
-void accumulate_dispatch(const Weight* panel, Index depth, const float* const* x, int columns, float* out,
-                         Index out_stride) {
+void accumulate_dispatch(const Weight* panel, Index panel_values, Index depth, const float* const* x, int columns,
+                         float* out, Index out_stride) {
   if (columns == MaxColumns) {
-    accumulate_columns<Weight, MaxColumns>(panel, depth, x, out, out_stride);
+    accumulate_columns<Weight, MaxColumns, 1>(panel, panel_values, depth, x, out, out_stride);
   } else if constexpr (MaxColumns > 1) {
-    accumulate_dispatch<Weight, MaxColumns - 1>(panel, depth, x, columns, out, out_stride);
+    accumulate_dispatch<Weight, MaxColumns - 1>(panel, panel_values, depth, x, columns, out, out_stride);
   }
 }
 
-// Any number of columns, kMaxColumns at a time.
+// `count` consecutive panels and any number of columns, kMaxColumns at a time; one column runs four panels at
+// once, two columns two.
 template <typename Weight>
-void accumulate_panel(const void* panel, Index depth, const float* const* x, int columns, float* out,
-                      Index out_stride) {
-  const Weight* weights = static_cast<const Weight*>(panel);
+void accumulate_panels(const void* first_panel, Index panel_values, int count, Index depth, const float* const* x,
+                       int columns, float* out, Index out_stride) {
+  const Weight* w = static_cast<const Weight*>(first_panel);
   for (int c0 = 0; c0 < columns; c0 += kMaxColumns) {
     const int n = std::min(kMaxColumns, columns - c0);
-    accumulate_dispatch<Weight, kMaxColumns>(weights, depth, x + c0, n, out + c0 * out_stride, out_stride);
+    const float* const* xc = x + c0;
+    float* o = out + c0 * out_stride;
+    int r = 0;
+    if (n == 1) {
+      for (; r + 4 <= count; r += 4) {
+        accumulate_columns<Weight, 1, 4>(w + r * panel_values, panel_values, depth, xc, o + r * kPanelRows, out_stride);
+      }
+      for (; r + 2 <= count; r += 2) {
+        accumulate_columns<Weight, 1, 2>(w + r * panel_values, panel_values, depth, xc, o + r * kPanelRows, out_stride);
+      }
+    } else if (n == 2) {
+      for (; r + 2 <= count; r += 2) {
+        accumulate_columns<Weight, 2, 2>(w + r * panel_values, panel_values, depth, xc, o + r * kPanelRows, out_stride);
+      }
+    }
+    for (; r < count; ++r) {
+      accumulate_dispatch<Weight, kMaxColumns>(w + r * panel_values, panel_values, depth, xc, n, o + r * kPanelRows,
+                                               out_stride);
+    }
   }
 }
 
@@ -134,7 +164,7 @@ GatePanels::GatePanels(const Eigen::MatrixXf& matrix, int hidden, int padded_hid
       }
     }
   }
-  accumulate_ = precision == LstmPrecision::float32 ? &accumulate_panel<float> : &accumulate_panel<std::uint16_t>;
+  accumulate_ = precision == LstmPrecision::float32 ? &accumulate_panels<float> : &accumulate_panels<std::uint16_t>;
 }
 
 std::int64_t GatePanels::bytes() const {
@@ -162,12 +192,11 @@ Eigen::MatrixXf GatePanels::unpack(int hidden) const {
   return matrix;
 }
 
-void GatePanels::accumulate(int group, const float* const* x, int columns, float* gates,
+void GatePanels::accumulate(int first_group, int groups, const float* const* x, int columns, float* gates,
                             Eigen::Index gate_stride) const {
-  const std::size_t panel_values = static_cast<std::size_t>(depth_) * kPanelRows;
-  const unsigned char* base = values_.get() + static_cast<std::size_t>(group) * 2 * panel_values * value_bytes_;
-  accumulate_(base, depth_, x, columns, gates, gate_stride);
-  accumulate_(base + panel_values * value_bytes_, depth_, x, columns, gates + kPanelRows, gate_stride);
+  const Eigen::Index panel_values = depth_ * kPanelRows;
+  const unsigned char* first = values_.get() + static_cast<std::size_t>(2 * first_group * panel_values) * value_bytes_;
+  accumulate_(first, panel_values, 2 * groups, depth_, x, columns, gates, gate_stride);
 }
 
 void update_cell(const float* gates, bool zero_state, float* cell, float* hidden) {

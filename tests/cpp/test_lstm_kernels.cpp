@@ -92,7 +92,11 @@ TEST_P(GatePanelsOf, AccumulateAddsTheProductForEveryColumnCount) {
     for (int c = 0; c < columns; ++c) pointers.push_back(x.col(c).data());
     const Eigen::MatrixXf init = random_matrix(4 * hp, columns, 20 + columns);
     Eigen::MatrixXf gates = init;
-    for (int j = 0; j < groups; ++j) panels.accumulate(j, pointers.data(), columns, gates.data() + j * group_rows, 4 * hp);
+    // Group by group, and all groups at once (several panels per kernel call): the same sums.
+    for (int j = 0; j < groups; ++j) panels.accumulate(j, 1, pointers.data(), columns, gates.data() + j * group_rows, 4 * hp);
+    Eigen::MatrixXf at_once = init;
+    panels.accumulate(0, groups, pointers.data(), columns, at_once.data(), 4 * hp);
+    ASSERT_EQ(at_once, gates) << "columns " << columns;
     for (int c = 0; c < columns; ++c) {
       for (int j = 0; j < groups; ++j) {
         for (int gate = 0; gate < 4; ++gate) {

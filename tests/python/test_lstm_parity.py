@@ -152,7 +152,7 @@ def test_precision_is_checked_and_reduced_models_are_not_saved(tmp_path):
     assert reduced.precision == "bfloat16" and "bfloat16" in repr(reduced)
     with pytest.raises(RuntimeError, match="float32"):
         reduced.save(tmp_path / "r.safetensors")
-    with pytest.raises(ValueError, match="Lstm.load: precision"):
+    with pytest.raises(ValueError, match=r"Lstm\.load: precision"):
         lbmpc.Lstm.load(tmp_path / "missing.safetensors", precision="int8")
 
 

@@ -83,6 +83,8 @@ class LstmModel {
   /// Bytes of all weights as stored (gate matrices in the precision, biases and head in float32) [bytes]: what one
   /// pass over the model reads.
   std::int64_t weight_bytes() const;
+  /// Bytes of the recurrent matrices W_hh alone [bytes].
+  std::int64_t recurrent_weight_bytes() const;
   /// Multiply-adds of `count` autoregressive windows (the wavefront, no work for the zero first hidden state).
   std::int64_t horizon_multiply_adds(int count) const;
   /// The weights in PyTorch's layout, exact for float32; std::logic_error for a reduced precision (its rounded
@@ -154,9 +156,10 @@ class LstmWorkspace {
   int chunk_groups_ = 1;              ///< unit groups per chunk of work
   // Buffers, sized for the model.
   Eigen::VectorXf input_;        ///< n_in, the normalized feature row of the stage
+  Eigen::MatrixXf window_inputs_;  ///< n_in x p, the normalized rows of predict_into's window
   Eigen::MatrixXf gates_;        ///< 4 padded_hidden x p, gate pre-activations of a phase, unit-group row order
   Recurrence horizon_state_;     ///< of predict_horizon_stage
-  Recurrence window_state_;      ///< of predict_into (so that it may run between the stages of a horizon)
+  Recurrence window_state_;      ///< of predict_into (hidden[0]: the sequence per layer; may run mid-horizon)
   Eigen::VectorXf head_output_;  ///< n_out
   std::unique_ptr<Phase> phase_;
 };

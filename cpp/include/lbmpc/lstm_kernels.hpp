@@ -6,10 +6,11 @@
 // two panels of 2P rows, [i, f] and [g, o] (PyTorch's gate order), each stored column after column: for every
 // input k, its 2P weights, so that one panel is one contiguous stream and one group's gates are four packets.
 //
-// Kernel. accumulate_panel adds W x for up to kMaxColumns columns x at once (the windows of a wavefront stage):
-// every weight is loaded once and used for all columns, with the accumulators (2 packets per column) in registers.
-// Each column's sums run in the same order whatever the other columns, so a column's result does not depend on
-// how the columns are batched or the units split between threads.
+// Kernel. GatePanels::accumulate adds W x for up to kMaxColumns columns x at once (the windows of a wavefront
+// stage): every weight is loaded once and used for all columns, with the accumulators (2 packets per column and
+// panel) in registers; one or two columns take several panels at once. Each row's sum runs over the inputs in
+// order whatever the batching, so a column's result does not depend on the other columns or on how the units are
+// split between threads.
 //
 // Precision. float32, or bfloat16 (the top 16 bits of the float, rounded to nearest even at load): half the bytes,
 // converted to float32 in registers (two integer unpacks per 2P weights), products and sums in float32.
@@ -120,13 +121,15 @@ class GatePanels {
   /// The matrix back in PyTorch row order (hidden rows per gate), the stored values converted to float.
   Eigen::MatrixXf unpack(int hidden) const;
 
-  /// gates (4P x columns, column c at gates + c * gate_stride, unit-group order of `group`) += W x_c over the
-  /// group's rows, for the columns x[0 .. columns-1] (depth floats each).
-  void accumulate(int group, const float* const* x, int columns, float* gates, Eigen::Index gate_stride) const;
+  /// gates (columns of 4P x groups rows, column c at gates + c * gate_stride, unit-group order from first_group on)
+  /// += W x_c over the rows of groups first_group .. first_group+groups-1, for the columns x[0 .. columns-1] (depth
+  /// floats each).
+  void accumulate(int first_group, int groups, const float* const* x, int columns, float* gates,
+                  Eigen::Index gate_stride) const;
 
  private:
-  using Accumulate = void (*)(const void* panel, Eigen::Index depth, const float* const* x, int columns,
-                              float* out, Eigen::Index out_stride);
+  using Accumulate = void (*)(const void* first_panel, Eigen::Index panel_values, int count, Eigen::Index depth,
+                              const float* const* x, int columns, float* out, Eigen::Index out_stride);
   LstmPrecision precision_ = LstmPrecision::float32;
   Eigen::Index depth_ = 0;
   int groups_ = 0;
