@@ -7,6 +7,3 @@ add_executable(step_latency step_latency.cpp)
 target_link_libraries(step_latency PRIVATE lbmpc_core)
 target_compile_options(step_latency PRIVATE -Wall -Wextra -Wpedantic)
 
-add_executable(cache_bypass cache_bypass.cpp)
-target_link_libraries(cache_bypass PRIVATE Eigen3::Eigen)
-target_compile_options(cache_bypass PRIVATE -Wall -Wextra -Wpedantic)

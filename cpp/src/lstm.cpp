@@ -223,11 +223,11 @@ LstmWorkspace::LstmWorkspace(std::shared_ptr<const LstmModel> model, int threads
   input_ = Eigen::VectorXf::Zero(m.n_in());
   window_inputs_ = Eigen::MatrixXf::Zero(m.n_in(), p);
   gates_ = Eigen::MatrixXf::Zero(4 * hp, p);
-  for (Recurrence* state : {&horizon_state_, &window_state_}) {
-    const auto layers = static_cast<std::size_t>(m.layers());
-    for (auto& buffers : state->hidden) buffers.assign(layers, Eigen::MatrixXf::Zero(hp, p));
-    state->cell.assign(layers, Eigen::MatrixXf::Zero(hp, p));
-  }
+  const auto layers = static_cast<std::size_t>(m.layers());
+  for (auto& hidden : horizon_hidden_) hidden.assign(layers, Eigen::MatrixXf::Zero(hp, p));
+  horizon_cell_.assign(layers, Eigen::MatrixXf::Zero(hp, p));
+  window_hidden_.assign(layers, Eigen::MatrixXf::Zero(hp, p));
+  window_cell_ = Eigen::VectorXf::Zero(hp);
   head_output_ = Eigen::VectorXf::Zero(m.n_out());
   phase_ = std::make_unique<Phase>();
   if (threads > 1) team_ = std::make_unique<WorkerTeam>(threads, threads_field);
@@ -261,13 +261,6 @@ void LstmWorkspace::head_into(const float* last_hidden, Eigen::Ref<Eigen::Vector
   out = (head_output_.cast<double>().array() * m.y_std_.array() + m.y_mean_.array()).matrix();
 }
 
-int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
-  const int finished = run_stage(horizon_state_, stage, count, rows, outputs);
-  end_of_wide_vector_code();
-  return finished;
-}
-
 void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::Ref<Eigen::VectorXd> out) {
   // Layer by layer: all p inputs projected at once (each weight of W_ih read once), then the p recurrent steps.
   // Column for column the same arithmetic as the horizon stages.
@@ -281,8 +274,8 @@ void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window
   Phase& ph = *phase_;
   for (std::size_t l = 0; l < m.layers_.size(); ++l) {
     ph.layer = &m.layers_[l];
-    const Eigen::MatrixXf& below = l == 0 ? inputs : window_state_.hidden[0][l - 1];
-    Eigen::MatrixXf& sequence = window_state_.hidden[0][l];
+    const Eigen::MatrixXf& below = l == 0 ? inputs : window_hidden_[l - 1];
+    Eigen::MatrixXf& sequence = window_hidden_[l];
     ph.columns = p;
     ph.project = true;
     ph.shared_input = false;
@@ -294,7 +287,7 @@ void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window
     ph.columns = 1;
     ph.project = false;
     ph.update_cells = true;
-    ph.cell[0] = window_state_.cell[l].data();
+    ph.cell[0] = window_cell_.data();
     for (int t = 0; t < p; ++t) {
       ph.recurrent_columns = t > 0 ? 1 : 0;
       ph.gates = gates_.col(t).data();
@@ -303,12 +296,12 @@ void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window
       run_phase(ph);
     }
   }
-  head_into(window_state_.hidden[0].back().col(p - 1).data(), out);
+  head_into(window_hidden_.back().col(p - 1).data(), out);
   end_of_wide_vector_code();
 }
 
-int LstmWorkspace::run_stage(Recurrence& state, int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                             Eigen::Ref<Eigen::MatrixXd> outputs) {
+int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
   const LstmModel& m = *model_;
   const int p = m.window();
   // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s, window l at its time step s - l (the newest,
@@ -325,19 +318,20 @@ int LstmWorkspace::run_stage(Recurrence& state, int stage, int count, const Eige
   for (std::size_t l = 0; l < m.layers_.size(); ++l) {
     ph.layer = &m.layers_[l];
     ph.shared_input = l == 0;
-    Eigen::MatrixXf& write = state.hidden[stage % 2][l];
-    const Eigen::MatrixXf& read = state.hidden[(stage + 1) % 2][l];
+    Eigen::MatrixXf& write = horizon_hidden_[stage % 2][l];
+    const Eigen::MatrixXf& read = horizon_hidden_[(stage + 1) % 2][l];
     for (int c = 0; c < ph.columns; ++c) {
       const Eigen::Index slot = (first + c) % p;
-      ph.input[c] = l == 0 ? input_.data() : state.hidden[stage % 2][l - 1].col(slot).data();
+      ph.input[c] = l == 0 ? input_.data() : horizon_hidden_[stage % 2][l - 1].col(slot).data();
       ph.hidden_in[c] = read.col(slot).data();
-      ph.cell[c] = state.cell[l].col(slot).data();
+      ph.cell[c] = horizon_cell_[l].col(slot).data();
       ph.hidden_out[c] = write.col(slot).data();
     }
     run_phase(ph);
   }
   const bool finishes = finished >= 0 && finished < count;
-  if (finishes) head_into(state.hidden[stage % 2].back().col(finished % p).data(), outputs.col(finished));
+  if (finishes) head_into(horizon_hidden_[stage % 2].back().col(finished % p).data(), outputs.col(finished));
+  end_of_wide_vector_code();
   return finishes ? finished : -1;
 }
 

@@ -138,15 +138,8 @@ class LstmWorkspace {
 
  private:
   struct Phase;
-  /// Hidden and cell states of up to p windows (window l of a horizon in slot l % p), per layer.
-  struct Recurrence {
-    std::vector<Eigen::MatrixXf> hidden[2];  ///< padded_hidden x p; [stage % 2] written, the other read
-    std::vector<Eigen::MatrixXf> cell;       ///< padded_hidden x p
-  };
   static void run_phase_chunk(void* phase, int chunk);
   void run_phase(Phase& phase);
-  int run_stage(Recurrence& state, int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                Eigen::Ref<Eigen::MatrixXd> outputs);
   /// The z-scored row `row` of `rows` as floats into input_.
   void normalize_row(const Eigen::Ref<const Eigen::MatrixXd>& rows, int row);
   void head_into(const float* last_hidden, Eigen::Ref<Eigen::VectorXd> out);
@@ -158,8 +151,12 @@ class LstmWorkspace {
   Eigen::VectorXf input_;        ///< n_in, the normalized feature row of the stage
   Eigen::MatrixXf window_inputs_;  ///< n_in x p, the normalized rows of predict_into's window
   Eigen::MatrixXf gates_;        ///< 4 padded_hidden x p, gate pre-activations of a phase, unit-group row order
-  Recurrence horizon_state_;     ///< of predict_horizon_stage
-  Recurrence window_state_;      ///< of predict_into (hidden[0]: the sequence per layer; may run mid-horizon)
+  // The horizon's windows: window l in slot (column) l % p; per layer, hidden states of stage s in [s % 2].
+  std::vector<Eigen::MatrixXf> horizon_hidden_[2];  ///< per layer, padded_hidden x p
+  std::vector<Eigen::MatrixXf> horizon_cell_;       ///< per layer, padded_hidden x p
+  // predict_into's window (its own buffers, so it may run between the stages of a horizon).
+  std::vector<Eigen::MatrixXf> window_hidden_;  ///< per layer, padded_hidden x p: the hidden state of each step
+  Eigen::VectorXf window_cell_;                 ///< padded_hidden, the cell state of the current layer
   Eigen::VectorXf head_output_;  ///< n_out
   std::unique_ptr<Phase> phase_;
 };
