@@ -66,7 +66,7 @@ def main() -> int:
         with torch.inference_mode():
             torch_us = [latency_us(lambda m=m: m(z)) for m in models]
         raw = norm.x_mean + norm.x_std * z[0].double().numpy()
-        loaded = [lbmpc.Lstm.load(p) for p in paths]
+        loaded = [lbmpc.Lstm.load(p, precision="float32") for p in paths]
         binding_us = [latency_us(lambda lstm=lstm: lstm.predict(raw)) for lstm in loaded]
         run = subprocess.run(
             [str(args.build / "bench" / "lstm_latency"), "--threads", "1", "--precision", "float32", *map(str, paths)],

@@ -11,7 +11,7 @@
 // Usage: step_latency [N steps, default 2000] [--model FILE] [--horizon H] [--only NAME]: --horizon runs one
 // horizon instead of all three, --only one controller (nominal, nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model).
 // The LSTM's options (every LB-MPC controller): --lstm-threads N (MpcSettings.lstm_threads; N > 1 also pins this
-// thread to the CPU it runs on, as a real-time loop would be), --lstm-precision float32|bfloat16.
+// thread to the CPU it runs on, as a real-time loop would be), --lstm-precision float32|bfloat16 (default: Lstm::load's).
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -34,7 +34,7 @@ namespace {
 // ---- the residual LSTM's options (issue 11) ----------------------------------------------------------------------
 struct LstmOptions {
   int threads = 1;                                              ///< MpcSettings.lstm_threads
-  lbmpc::LstmPrecision precision = lbmpc::LstmPrecision::float32;  ///< precision of the LB-MPC models
+  lbmpc::LstmPrecision precision = lbmpc::kDefaultLstmPrecision;  ///< precision of the LB-MPC models
 };
 LstmOptions g_lstm;
 

@@ -36,9 +36,10 @@ void bind_lstm(py::module_& m) {
           [](const py::object& path, const std::string& precision) {
             return Lstm::load(path_string(path), parse_precision(precision, "Lstm.load: precision"));
           },
-          py::arg("path"), py::arg("precision") = "float32",
+          py::arg("path"), py::arg("precision") = precision_name(kDefaultLstmPrecision),
           "Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError); "
-          "precision: \"float32\" (the file's weights) or \"bfloat16\" (rounded to nearest, half the bytes).")
+          "precision: \"float32\" (the file's weights) or \"bfloat16\" (rounded to nearest, half the bytes, the "
+          "default: within 0.04 % of float32 on the paper's model).")
       .def_static(
           "random",
           [](const std::string& feature_set, int nx, int window, int hidden, int layers, double dt,

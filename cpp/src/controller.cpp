@@ -63,8 +63,9 @@ void MpcSettings::validate() const {
           modal_rate_weight);
   require_vector(terminal_input_weight, "terminal_input_weight", true);
   require(sqp_iterations >= 1, "sqp_iterations", ">= 1", sqp_iterations);
+  const std::string threads = std::to_string(LstmLimits::min_threads) + ".." + std::to_string(LstmLimits::max_threads);
   require(lstm_threads >= LstmLimits::min_threads && lstm_threads <= LstmLimits::max_threads, "lstm_threads",
-          "1..64", lstm_threads);
+          threads.c_str(), lstm_threads);
   osqp.validate();
 }
 

@@ -48,14 +48,24 @@ void accumulate_columns(const Weight* panels, Index panel_values, Index depth, c
     }
   }
   for (Index k = 0; k < depth; ++k) {
-    Packet xk[Columns];
-    for (int c = 0; c < Columns; ++c) xk[c] = pset1<Packet>(x[c][k]);
-    for (int r = 0; r < Panels; ++r) {
+    if constexpr (Panels == 1) {  // each broadcast used at once: 2 Columns accumulators + 4 registers
       Packet low, high;
-      load_pair(panels + r * panel_values + k * kPanelRows, low, high);
+      load_pair(panels + k * kPanelRows, low, high);
       for (int c = 0; c < Columns; ++c) {
-        acc[r][c][0] = pmadd(low, xk[c], acc[r][c][0]);
-        acc[r][c][1] = pmadd(high, xk[c], acc[r][c][1]);
+        const Packet xk = pset1<Packet>(x[c][k]);
+        acc[0][c][0] = pmadd(low, xk, acc[0][c][0]);
+        acc[0][c][1] = pmadd(high, xk, acc[0][c][1]);
+      }
+    } else {  // the broadcasts shared by the panels
+      Packet xk[Columns];
+      for (int c = 0; c < Columns; ++c) xk[c] = pset1<Packet>(x[c][k]);
+      for (int r = 0; r < Panels; ++r) {
+        Packet low, high;
+        load_pair(panels + r * panel_values + k * kPanelRows, low, high);
+        for (int c = 0; c < Columns; ++c) {
+          acc[r][c][0] = pmadd(low, xk[c], acc[r][c][0]);
+          acc[r][c][1] = pmadd(high, xk[c], acc[r][c][1]);
+        }
       }
     }
   }

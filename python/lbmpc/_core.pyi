@@ -256,9 +256,9 @@ class Lstm:
     Residual LSTM forward pass: raw feature window (window, n_in) -> raw residual (n_out,). The gate weights are float32 or bfloat16 (precision, chosen at load; products and sums in float32).
     """
     @staticmethod
-    def load(path: ArrayLike, precision: str = "float32") -> Lstm:
+    def load(path: ArrayLike, precision: str = "bfloat16") -> Lstm:
         """
-        Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError); precision: "float32" (the file's weights) or "bfloat16" (rounded to nearest, half the bytes).
+        Load and validate a .safetensors file written by lbmpc.learning.export (OSError / ValueError); precision: "float32" (the file's weights) or "bfloat16" (rounded to nearest, half the bytes, the default: within 0.04 % of float32 on the paper's model).
         """
     @staticmethod
     def random(

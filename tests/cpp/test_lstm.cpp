@@ -130,7 +130,8 @@ TEST(Lstm, LoadReproducesTheSavedModel) {
   TempDir dir;
   Lstm lstm = Lstm::random(metadata("state", 6, 4, 24, 2), 1);
   lstm.save(dir.file("m.safetensors"));
-  Lstm loaded = Lstm::load(dir.file("m.safetensors"));
+  Lstm loaded = Lstm::load(dir.file("m.safetensors"), lbmpc::LstmPrecision::float32);
+  EXPECT_EQ(Lstm::load(dir.file("m.safetensors")).precision(), lbmpc::kDefaultLstmPrecision);
   EXPECT_EQ(loaded.metadata().feature_set, "state");
   EXPECT_EQ(loaded.n_in(), 14);
   EXPECT_EQ(loaded.n_out(), 6);

@@ -235,7 +235,7 @@ def test_fit_metrics_match_the_exported_model(tmp_path):
     from lbmpc.learning import fit
 
     result = fit(FitConfig(hidden=16, epochs=1, duration=8.0, batch_size=128), tmp_path, progress=False)
-    lstm = lbmpc.Lstm.load(result.model_path)
+    lstm = lbmpc.Lstm.load(result.model_path, precision="float32")  # the weights as trained
     # rebuild the test windows the way fit did, then predict with C++
     from lbmpc.learning import feature_rows as rows
     from lbmpc.plant import ActualPlant, paper_excitation, simulate

@@ -40,7 +40,8 @@ def test_cpp_forward_pass_matches_pytorch(tmp_path, hidden, layers, nx, window, 
     path = export(model, tmp_path / "model.safetensors", norm,
                   {"feature_set": feature_set, "nx": nx, "window": window, "dt": 0.01})  # fmt: skip
     model.eval()  # dropout off, as the exported model is used
-    lstm = lbmpc.Lstm.load(path)
+    lstm = lbmpc.Lstm.load(path, precision="float32")
+    assert lstm.precision == "float32"
     assert (lstm.window, lstm.n_in, lstm.n_out, lstm.hidden, lstm.layers) == (
         window,
         n_in,
@@ -71,14 +72,14 @@ def test_parity_detects_a_wrong_gate_order(tmp_path):
             p = getattr(model.lstm, name)
             p.copy_(torch.cat([p[:32], p[48:64], p[32:48]]))
     export(model, tmp_path / "swapped.safetensors", norm, {"nx": 8})
-    got = lbmpc.Lstm.load(tmp_path / "swapped.safetensors").predict(w)
+    got = lbmpc.Lstm.load(tmp_path / "swapped.safetensors", precision="float32").predict(w)
     assert np.max(np.abs(got - expected)) > 1e-3 * np.max(np.abs(expected))
 
 
 def test_random_model_round_trips_through_save(tmp_path):
     lstm = lbmpc.Lstm.random(feature_set="state", nx=6, window=4, hidden=32, layers=2, seed=3)
     lstm.save(tmp_path / "r.safetensors")
-    again = lbmpc.Lstm.load(tmp_path / "r.safetensors")
+    again = lbmpc.Lstm.load(tmp_path / "r.safetensors", precision="float32")
     w = np.random.default_rng(1).normal(size=(4, 14))
     np.testing.assert_array_equal(lstm.predict(w), again.predict(w))
     assert again.n_in == 14 and again.nx == 6
@@ -95,7 +96,7 @@ def test_autoregressive_pass_matches_pytorch_with_feedback(tmp_path, hidden):
         rng.normal(size=nx + 2), rng.uniform(0.5, 2.0, nx + 2), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
     )
     path = export(model, tmp_path / "m.safetensors", norm, {"nx": nx, "window": window})
-    lstm = lbmpc.Lstm.load(path)
+    lstm = lbmpc.Lstm.load(path, precision="float32")
     rows = norm.x_mean + norm.x_std * rng.normal(size=(count + window - 1, nx + 2))
     expected_rows, expected = rows.copy(), []
     for stage in range(count):
@@ -130,8 +131,8 @@ def test_bfloat16_matches_pytorch_with_rounded_weights(tmp_path, hidden, layers,
     path = export(model, tmp_path / "m.safetensors", norm,
                   {"feature_set": feature_set, "nx": nx, "window": window})  # fmt: skip
     lstm = lbmpc.Lstm.load(path, precision="bfloat16")
-    assert lstm.precision == "bfloat16" and lbmpc.Lstm.load(path).precision == "float32"
-    assert lstm.weight_bytes < lbmpc.Lstm.load(path).weight_bytes
+    assert lstm.precision == "bfloat16" and lbmpc.Lstm.load(path).precision == "bfloat16"  # the default
+    assert lstm.weight_bytes < lbmpc.Lstm.load(path, precision="float32").weight_bytes
     windows = [norm.x_mean + norm.x_std * rng.normal(scale=2.0, size=(window, n_in)) for _ in range(5)]
     unrounded = np.array([torch_reference(model, norm, w) for w in windows])
     round_gate_weights_to_bfloat16(model)

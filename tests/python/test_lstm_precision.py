@@ -13,7 +13,7 @@ def test_bfloat16_predictions_of_a_trained_model_stay_within_one_percent_of_the_
     result = fit(config, tmp_path, progress=False)
     windows, targets = fit_test_windows(config)
     # The regenerated windows are fit's: the float32 model reproduces its test RMSE.
-    predicted = np.array([lbmpc.Lstm.load(result.model_path).predict(w) for w in windows])
+    predicted = np.array([lbmpc.Lstm.load(result.model_path, precision="float32").predict(w) for w in windows])
     rmse = np.sqrt(np.mean((predicted - targets) ** 2, axis=0))
     np.testing.assert_allclose(rmse, result.metrics["test"]["rmse"], rtol=1e-4)
     change = precision_change(result.model_path, windows, targets, "bfloat16")

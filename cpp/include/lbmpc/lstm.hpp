@@ -166,8 +166,8 @@ class LstmWorkspace {
 class Lstm {
  public:
   /// LstmParameters::read, then the gate weights in `precision` (FileOpenError, FileFormatError).
-  static Lstm load(const std::string& path, LstmPrecision precision = LstmPrecision::float32);
-  /// LstmParameters::random in `precision`.
+  static Lstm load(const std::string& path, LstmPrecision precision = kDefaultLstmPrecision);
+  /// LstmParameters::random in `precision` (float32 unless told: tests compare it with references).
   static Lstm random(const LstmMetadata& meta, std::uint64_t seed, double output_scale = 1.0,
                      LstmPrecision precision = LstmPrecision::float32);
   explicit Lstm(std::shared_ptr<const LstmModel> model);

@@ -33,6 +33,13 @@ enum class LstmPrecision {
   bfloat16,  ///< rounded to nearest bfloat16 (8 significant bits): half the bytes, relative weight error <= 2^-9
 };
 
+/// The precision Lstm::load (C++ and Python) uses unless told: the fastest that keeps the predictions (issue 11:
+/// one-step change <= 1 % of the residual's spread on the test windows, tip RMSE of the reproduction within 2 %).
+/// Measured on the paper's 2 x 512 model (level 0.2, seed 0): one-step change <= 0.034 % of the spread
+/// (python -m lbmpc.lstm_precision), LB-MPC tip RMSE 3.5567 vs 3.5565 mm (default circle), 3.6435 vs 3.6436 mm
+/// (held-out figure eight).
+constexpr LstmPrecision kDefaultLstmPrecision = LstmPrecision::bfloat16;
+
 /// "float32" or "bfloat16".
 const char* precision_name(LstmPrecision precision);
 /// The precision named `name`; std::invalid_argument naming `field`, the known names and `name` otherwise.
