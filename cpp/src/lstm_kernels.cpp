@@ -150,8 +150,12 @@ GatePanels::GatePanels(const Eigen::MatrixXf& matrix, int hidden, int padded_hid
   if (matrix.rows() != 4 * hidden || padded_hidden < hidden || padded_hidden % kGroupUnits != 0) {
     throw std::invalid_argument("GatePanels: expected 4 hidden rows and a padded hidden of whole groups");
   }
-  const std::size_t count = static_cast<std::size_t>(groups_) * 2 * static_cast<std::size_t>(depth_) * kPanelRows;
-  values_.reset(static_cast<unsigned char*>(allocate_aligned(count * value_bytes_)));
+  const std::size_t panel_values = static_cast<std::size_t>(depth_) * kPanelRows;
+  const std::size_t count = static_cast<std::size_t>(groups_) * 2 * panel_values;
+  // One spare panel of zeros after the last: GCC 12 -O2 auto-vectorizes the scalar kernel (Eigen without SIMD)
+  // into a loop that reads up to a panel past the matrix (seen: SIGSEGV at the page after it); never used.
+  values_.reset(static_cast<unsigned char*>(allocate_aligned((count + panel_values) * value_bytes_)));
+  std::memset(values_.get() + count * value_bytes_, 0, panel_values * value_bytes_);
   // Value of panel `panel` (0: gates i, f; 1: g, o) of group j, column k, storage position i.
   const auto value = [&](int j, int panel, Index k, int i) -> float {
     const int row = storage_row(precision, i);
