@@ -21,7 +21,8 @@ from tqdm import tqdm
 
 import lbmpc
 from lbmpc.feasible_reference import feasible_reference
-from lbmpc.learning import FitConfig, fit
+from lbmpc.config import Config
+from lbmpc.learning import fit
 from lbmpc.plant import ActualPlant
 from lbmpc.reference import circle_reference, horizon_window
 
@@ -65,7 +66,8 @@ def main() -> None:
     feasible = feasible_reference(nominal, reference)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
-        config = FitConfig(hidden=args.hidden, layers=1, epochs=args.epochs, duration=args.duration, dropout=0.0)
+        config = Config().with_values({"model": {"hidden": args.hidden, "layers": 1, "dropout": 0.0},
+                                       "training": {"epochs": args.epochs}, "data": {"duration": args.duration}})
         lstm = lbmpc.Lstm.load(fit(config, out, progress=False).model_path)
     settings = lbmpc.MpcSettings()
     results = {

@@ -85,6 +85,9 @@ void MpcSettings::validate() const {
   require_vector(terminal_input_weight, "terminal_input_weight", true);
   require(sqp_iterations >= 1, "sqp_iterations", ">= 1", sqp_iterations);
   require_vector(brake_damping, "brake_damping", false);
+  const std::string threads = std::to_string(LstmLimits::min_threads) + ".." + std::to_string(LstmLimits::max_threads);
+  require(lstm_threads >= LstmLimits::min_threads && lstm_threads <= LstmLimits::max_threads, "lstm_threads",
+          threads.c_str(), lstm_threads);
   osqp.validate();
 }
 
@@ -151,7 +154,8 @@ Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings,
 }
 
 Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings, const Lstm& lstm)
-    : Controller(nominal, settings, std::make_unique<LstmResidualModel>(lstm)) {}
+    : Controller(nominal, settings,
+                 std::make_unique<LstmResidualModel>(lstm, settings.lstm_threads, "MpcSettings.lstm_threads")) {}
 
 void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {
   if (x0.size() != nx_) {

@@ -221,7 +221,7 @@ def tiny(**data):
 def test_fit_metrics_match_the_exported_model(tmp_path):
     c = tiny()
     result = fit(c, tmp_path, progress=False)
-    lstm = lbmpc.Lstm.load(result.model_path)
+    lstm = lbmpc.Lstm.load(result.model_path, precision="float32")  # the weights as trained
     # rebuild the test windows the way fit did, then predict with C++
     from lbmpc.plant import ActualPlant, paper_excitation, simulate
 

@@ -41,6 +41,7 @@ struct MpcSettings {
   /// D of the brake u = -D thetadot [N m s/rad], >= 0, applied once the shifted plan has run out (H samples
   /// without a solved QP in a row, see Controller::feedback).
   Eigen::Vector2d brake_damping{50.0, 50.0};
+  int lstm_threads = 1;  ///< threads of the residual LSTM (the caller and lstm_threads - 1 pinned workers), 1..64
   OsqpSettings osqp;                    ///< QP solver settings
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
