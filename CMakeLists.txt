@@ -60,6 +60,7 @@ add_library(lbmpc_core STATIC
   cpp/src/lstm_residual_model.cpp
   cpp/src/residual_predictor.cpp
   cpp/src/controller.cpp
+  cpp/src/reference_motion.cpp
 )
 target_include_directories(lbmpc_core PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")
 target_link_libraries(lbmpc_core PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json osqp::osqp)
@@ -77,6 +78,7 @@ if(LBMPC_BUILD_PYTHON)
     cpp/bindings/python_residual_model.cpp
     cpp/bindings/bind_lstm.cpp
     cpp/bindings/bind_controller.cpp
+    cpp/bindings/bind_reference.cpp
   )
   target_link_libraries(_core PRIVATE lbmpc_core)
   target_compile_options(_core PRIVATE -Wall -Wextra)

@@ -6,4 +6,5 @@ PYBIND11_MODULE(_core, m) {
   lbmpc::bindings::bind_residual(m);
   lbmpc::bindings::bind_lstm(m);
   lbmpc::bindings::bind_controller(m);
+  lbmpc::bindings::bind_reference(m);
 }

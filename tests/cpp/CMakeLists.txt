@@ -14,6 +14,7 @@ add_executable(lbmpc_cpp_tests
   test_residual_predictor.cpp
   test_controller.cpp
   test_cache_warmer.cpp
+  test_reference_motion.cpp
 )
 target_link_libraries(lbmpc_cpp_tests PRIVATE lbmpc_core osqp::osqp GTest::gtest_main)
 target_compile_options(lbmpc_cpp_tests PRIVATE -Wall -Wextra)
@@ -47,4 +48,7 @@ if(NOT LBMPC_SANITIZE)
   target_link_libraries(lbmpc_no_alloc_tests PRIVATE lbmpc_core_malloc_guard osqp::osqp GTest::gtest_main)
   target_compile_options(lbmpc_no_alloc_tests PRIVATE -Wall -Wextra)
   gtest_discover_tests(lbmpc_no_alloc_tests DISCOVERY_MODE PRE_TEST)
+  add_executable(lbmpc_reference_no_alloc_tests test_reference_motion_no_alloc.cpp)
+  target_link_libraries(lbmpc_reference_no_alloc_tests PRIVATE lbmpc_core_malloc_guard GTest::gtest_main)
+  gtest_discover_tests(lbmpc_reference_no_alloc_tests DISCOVERY_MODE PRE_TEST)
 endif()
