@@ -20,9 +20,10 @@ using Clock = std::chrono::steady_clock;
 
 constexpr std::array<double, 6> kStepLengths = {1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125};
 constexpr double kDivergence = 1e6;  // a forward pass whose |x| or |u| reaches this failed
-constexpr double kResidualTolerance = 1e-6;  // relative change of the residuals at which they have settled
+constexpr double kResidualTolerance = 1e-5;  // relative change of the residuals at which they have settled
 constexpr int kPolicyPasses = 10;    // Riccati passes per iteration to settle the bounds the policy meets
-// Levenberg-Marquardt terms on Qww, relative to its largest diagonal entry along the path (without them).
+// Levenberg-Marquardt terms on Qww's diagonal, relative to its largest diagonal entry along the path without them.
+// (Measured against Marquardt's per-stage scaling and a regularization of V_xx: fewer iterations and lower costs.)
 constexpr double kFirstRegularization = 1e-4, kLastRegularization = 1e6;
 
 template <class T>
@@ -143,7 +144,7 @@ ReferenceMotionPlanner::ReferenceMotionPlanner(const FlexibleArm& nominal, const
     model_out_ = Eigen::MatrixXd::Zero(nx_, n_);
     offsets_ = Eigen::MatrixXd::Zero(nx_, n_);
   }
-  for (Trajectory* t : {&current_, &candidate_}) {
+  for (Trajectory* t : {&current_, &candidate_, &motion_}) {
     t->x = Eigen::MatrixXd::Zero(nx_, n_ + 1);
     t->u = Eigen::MatrixXd::Zero(nu_, n_);
     t->du = Eigen::MatrixXd::Zero(nu_, n_);
@@ -340,7 +341,6 @@ void ReferenceMotionPlanner::riccati() {
   Vx_.setZero();
   Vx_.head(nx_) = rates_.cwiseProduct(current_.x.col(n_));
   if (regularization_ == 0.0) hessian_scale_ = 0.0;
-  expected_decrease_ = 0.0;
   Eigen::Vector2d scratch;
   for (int k = n_ - 1; k >= 0; --k) {
     const auto C = C_all_.middleCols(k * nx_, nx_);
@@ -351,12 +351,12 @@ void ReferenceMotionPlanner::riccati() {
     Bs_.topRows(nx_) = B_all_.middleCols(k * nu_, nu_);
     VB_.noalias() = Vxx_ * Bs_;
     Qww_.noalias() = Bs_.transpose() * VB_;
+    Qsw_.noalias() = As_.transpose() * VB_;
     Qww_.diagonal().array() += r;
     if (regularization_ == 0.0) hessian_scale_ = std::max(hessian_scale_, Qww_.diagonal().maxCoeff());
-    Qww_.diagonal().array() += regularization_;
+    Qww_.diagonal().array() += regularization_ * hessian_scale_;
     Qw_.noalias() = Bs_.transpose() * Vx_;
     Qw_ += r * current_.du.col(k);
-    Qsw_.noalias() = As_.transpose() * VB_;
     Qs_.noalias() = As_.transpose() * Vx_;
     VA_.noalias() = Vxx_ * As_;
     Qss_.noalias() = As_.transpose() * VA_;
@@ -365,7 +365,6 @@ void ReferenceMotionPlanner::riccati() {
     const auto K = gains_.middleCols(k * ns_, ns_);
     const auto d = feedforward_.col(k);
     scratch.noalias() = Qww_ * d;
-    expected_decrease_ -= 2.0 * d.dot(Qw_ + 0.5 * scratch);  // of J (not halved) for the step d
     scratch += Qw_;
     Vx_ = Qs_;
     Vx_.noalias() += K.transpose() * scratch;
@@ -403,7 +402,8 @@ void ReferenceMotionPlanner::solve_stage_qp(int k) {
   inverse << H(1, 1), -H(0, 1), -H(1, 0), H(0, 0);
   inverse /= H(0, 0) * H(1, 1) - H(0, 1) * H(1, 0);
   const Eigen::Vector2d free_minimum = -inverse * g;
-  if ((free_minimum.array() >= low.array()).all() && (free_minimum.array() <= high.array()).all()) {
+  const bool inside = (free_minimum.array() >= low.array()).all() && (free_minimum.array() <= high.array()).all();
+  if (inside) {
     K.noalias() = -inverse * Qsw_.transpose();
     d.noalias() = -inverse * Qw_;
     qp_bounds_.col(k).setZero();
@@ -450,11 +450,13 @@ void ReferenceMotionPlanner::solve_stage_qp(int k) {
 }
 
 bool ReferenceMotionPlanner::predict_deviations() {
-  // The policy in the linear model, with the bounds applied as in the forward pass.
+  // The policy in the linear model, with the bounds applied as in the forward pass, and the change of J it predicts.
+  const double q = settings_.tip_weight, r = settings_.du_weight;
   bool consistent = true;
+  double change = 0.0;
   ds_.setZero();
   predicted_.col(0).setZero();
-  Eigen::Vector2d dw;
+  Eigen::Vector2d dw, dtip;
   for (int k = 0; k < n_; ++k) {
     dw = feedforward_.col(k);
     dw.noalias() += gains_.middleCols(k * ns_, ns_) * ds_;
@@ -470,7 +472,11 @@ bool ReferenceMotionPlanner::predict_deviations() {
     next.head(nx_).noalias() = A_all_.middleCols(k * nx_, nx_) * ds_.head(nx_);
     next.head(nx_).noalias() += B_all_.middleCols(k * nu_, nu_) * next.tail(nu_);
     ds_ = next;
+    dtip.noalias() = C_all_.middleCols(k * nx_, nx_) * ds_.head(nx_);
+    change += q * dtip.dot(2.0 * e_all_.col(k) + dtip) + r * dw.dot(2.0 * current_.du.col(k) + dw);
   }
+  change += ds_.head(nx_).cwiseProduct(2.0 * current_.x.col(n_) + ds_.head(nx_)).dot(rates_);
+  expected_decrease_ = -change;
   return consistent;
 }
 
@@ -494,56 +500,60 @@ void ReferenceMotionPlanner::gradient_pass() {
 
 void ReferenceMotionPlanner::optimize() {
   if (!model_ || use_row_jacobian_) {
-    iterate();
+    iterate(settings_.max_iterations);
     return;
   }
   // A model without Jacobians: its residuals along the motion enter the iterations as fixed offsets (exact there:
   // they do not move), then are re-evaluated along the result, by a rollout of its policy through the model, until
-  // they settle. Each update evaluates the model once.
+  // they settle. Each update evaluates the model once; the iterations of all updates share max_iterations.
   int iterations = 0;
   bool converged = false;
   current_.cost = trajectory_cost(current_);
-  for (int update = 0; update < settings_.max_residual_updates && !converged; ++update) {
+  for (int update = 0; update < settings_.max_residual_updates && iterations < settings_.max_iterations; ++update) {
+    motion_ = current_;  // a motion of the model
     offsets_ = current_.r;
     frozen_residuals_ = true;
-    const double cost = current_.cost;
-    iterate();
+    iterate(settings_.max_iterations - iterations);
     iterations += result_.iterations;
     linearize();
     settle_policy();
     frozen_residuals_ = false;
-    if (!roll_out_policy(0.0)) break;
-    candidate_.cost = trajectory_cost(candidate_);
-    const double change = (candidate_.r - offsets_).cwiseAbs().maxCoeff();
-    converged = change <= kResidualTolerance * offsets_.cwiseAbs().maxCoeff() ||
-                std::abs(cost - candidate_.cost) <= settings_.tolerance * cost;
-    if (candidate_.cost < cost || converged) {
-      current_.swap(candidate_);
-    } else {
-      current_.r = offsets_;  // the iterate the update started from, a motion of the model
+    bool accepted = roll_out_policy(0.0);
+    if (accepted) {
+      candidate_.cost = trajectory_cost(candidate_);
+      const double change = (candidate_.r - offsets_).cwiseAbs().maxCoeff();
+      const bool settled = change <= kResidualTolerance * offsets_.cwiseAbs().maxCoeff();
+      accepted = settled || candidate_.cost < motion_.cost;
+      converged = settled || (accepted && motion_.cost - candidate_.cost <= settings_.tolerance * motion_.cost);
+    }
+    if (!accepted) {
+      current_.swap(motion_);
       break;
     }
+    current_.swap(candidate_);
+    if (converged) break;
   }
   result_.iterations = iterations;
   result_.converged = converged;
 }
 
 bool ReferenceMotionPlanner::stiffen() {
-  regularization_ = regularization_ > 0.0 ? 10.0 * regularization_ : kFirstRegularization * hessian_scale_;
-  return regularization_ <= kLastRegularization * hessian_scale_;
+  regularization_ = regularization_ > 0.0 ? 10.0 * regularization_ : kFirstRegularization;
+  return regularization_ <= kLastRegularization;
 }
 
 void ReferenceMotionPlanner::settle_policy() {
   // The bounds the policy meets depend on the deviations it causes: Riccati passes about the deviations the last one
   // predicted, until its linear rollout meets only the bounds its stage QPs assumed (one pass when none is active).
   // A policy that does not settle is made gentler.
+  settled_ = false;
   do {
     predicted_.setZero();
-    for (int pass = 0; pass < kPolicyPasses; ++pass) {
+    for (int pass = 0; pass < kPolicyPasses && !settled_; ++pass) {
       riccati();
-      if (predict_deviations()) return;
+      settled_ = predict_deviations();
     }
-  } while (stiffen());
+  } while (!settled_ && stiffen());
 }
 
 bool ReferenceMotionPlanner::line_search() {
@@ -555,18 +565,18 @@ bool ReferenceMotionPlanner::line_search() {
   return false;
 }
 
-void ReferenceMotionPlanner::iterate() {
+void ReferenceMotionPlanner::iterate(int budget) {
   current_.cost = trajectory_cost(current_);
   result_.iterations = 0;
   result_.converged = false;
   regularization_ = 0.0;
   bool linearized = false;
-  while (result_.iterations < settings_.max_iterations) {
+  while (result_.iterations < budget) {
     ++result_.iterations;
     if (!linearized) linearize();
     linearized = true;
     settle_policy();
-    if (regularization_ == 0.0 && expected_decrease_ <= settings_.tolerance * current_.cost) {
+    if (settled_ && regularization_ == 0.0 && expected_decrease_ <= settings_.tolerance * current_.cost) {
       result_.converged = true;  // the Gauss-Newton model sees nothing left to gain
       return;
     }
@@ -576,7 +586,7 @@ void ReferenceMotionPlanner::iterate() {
       result_.converged = true;  // no descent left along the Gauss-Newton direction
       return;
     }
-    regularization_ = regularization_ > kFirstRegularization * hessian_scale_ ? 0.1 * regularization_ : 0.0;
+    regularization_ = regularization_ > kFirstRegularization ? 0.1 * regularization_ : 0.0;
     linearized = false;
     const double decrease = (current_.cost - candidate_.cost) / std::max(current_.cost, 1e-300);
     current_.swap(candidate_);

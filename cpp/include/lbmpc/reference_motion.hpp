@@ -144,7 +144,7 @@ class ReferenceMotionPlanner {
   void settle_policy();                        // riccati until predict_deviations agrees (gentler if needed)
   bool stiffen();                              // more regularization; false beyond its range
   bool line_search();                          // candidate_ better than current_ along the policy
-  void iterate();                              // the Gauss-Newton iterations
+  void iterate(int budget);                    // at most budget Gauss-Newton iterations
   void optimize();                             // iterate, with the residuals frozen and updated if no Jacobians
   void finish();
 
@@ -161,7 +161,7 @@ class ReferenceMotionPlanner {
   Eigen::MatrixXd ref_;                 // 2 x (N+1) tip path
   Eigen::VectorXd x0_;
   Eigen::Vector2d u_prev_;
-  Trajectory current_, candidate_;      // the iterate and the line search's trial
+  Trajectory current_, candidate_, motion_;  // the iterate, the line search's trial, the last motion of the model
   Eigen::MatrixXd rows_;                // (p-1+N) x n_in feature rows
   Eigen::MatrixXd model_out_;           // nx x N
   Eigen::MatrixXd offsets_;             // nx x N: the residuals held fixed (frozen_residuals_)
@@ -173,9 +173,10 @@ class ReferenceMotionPlanner {
   Eigen::MatrixXd gains_;               // 2 x (ns N): K_k in columns k ns .. k ns + ns-1
   Eigen::MatrixXd feedforward_;         // 2 x N
   Eigen::MatrixXd gradient_;            // 2 x N (evaluate)
-  double regularization_ = 0.0;         // Levenberg-Marquardt term on Qww after a failed line search
-  double hessian_scale_ = 0.0;          // largest diagonal entry of Qww along the path, without it
-  double expected_decrease_ = 0.0;      // of J by the last policy's full step, in its linear-quadratic model
+  double regularization_ = 0.0;         // Levenberg-Marquardt term on Qww's diagonal, in units of hessian_scale_
+  double hessian_scale_ = 0.0;          // largest diagonal entry of Qww along the path (unregularized)
+  bool settled_ = false;                // the last policy's linear rollout met only the bounds it assumed
+  double expected_decrease_ = 0.0;      // of J by the last policy's full step, in the linear-quadratic model
   // Backward pass scratch.
   Eigen::MatrixXd Vxx_, As_, Bs_, VA_, VB_, Qss_, Qsw_, KQ_, Dx_, Du_;
   Eigen::VectorXd Vx_, Qs_, x_next_, ds_, rates_;
