@@ -47,7 +47,7 @@ void bind_reference(py::module_& m) {
       "joints) or two values. ValueError naming a bad field.")
       .def(py::init([](double dt, int substeps, double tip_weight, double du_weight, double rest_weight,
                        const py::object& u_max, const py::object& du_max, int max_iterations, double tolerance,
-                       bool allow_fingerprint_mismatch) {
+                       int max_residual_updates, int initial_horizon, bool allow_fingerprint_mismatch) {
              ReferenceMotionSettings s;
              s.dt = dt;
              s.substeps = substeps;
@@ -58,6 +58,8 @@ void bind_reference(py::module_& m) {
              s.du_max = joint_pair(du_max, "du_max");
              s.max_iterations = max_iterations;
              s.tolerance = tolerance;
+             s.max_residual_updates = max_residual_updates;
+             s.initial_horizon = initial_horizon;
              s.allow_fingerprint_mismatch = allow_fingerprint_mismatch;
              s.validate();
              return s;
@@ -66,7 +68,8 @@ void bind_reference(py::module_& m) {
            py::arg("tip_weight") = defaults.tip_weight, py::arg("du_weight") = defaults.du_weight,
            py::arg("rest_weight") = defaults.rest_weight, py::arg("u_max") = py::cast(defaults.u_max(0)),
            py::arg("du_max") = py::cast(defaults.du_max(0)), py::arg("max_iterations") = defaults.max_iterations,
-           py::arg("tolerance") = defaults.tolerance,
+           py::arg("tolerance") = defaults.tolerance, py::arg("max_residual_updates") = defaults.max_residual_updates,
+           py::arg("initial_horizon") = defaults.initial_horizon,
            py::arg("allow_fingerprint_mismatch") = defaults.allow_fingerprint_mismatch)
       .def_readonly("dt", &ReferenceMotionSettings::dt, "sampling time [s]")
       .def_readonly("substeps", &ReferenceMotionSettings::substeps, "RK4 substeps per sample")
@@ -78,8 +81,12 @@ void bind_reference(py::module_& m) {
       .def_property_readonly(
           "du_max", [](const ReferenceMotionSettings& s) { return Eigen::Vector2d(s.du_max); },
           "[N m] per sample, per joint")
-      .def_readonly("max_iterations", &ReferenceMotionSettings::max_iterations, "Gauss-Newton iterations")
+      .def_readonly("max_iterations", &ReferenceMotionSettings::max_iterations, "Gauss-Newton iterations per solve")
       .def_readonly("tolerance", &ReferenceMotionSettings::tolerance, "relative cost decrease to stop at")
+      .def_readonly("max_residual_updates", &ReferenceMotionSettings::max_residual_updates,
+                    "updates of the frozen residuals of a model without Jacobians")
+      .def_readonly("initial_horizon", &ReferenceMotionSettings::initial_horizon,
+                    "horizon of the MPC whose closed loop is the default start")
       .def_readonly("allow_fingerprint_mismatch", &ReferenceMotionSettings::allow_fingerprint_mismatch,
                     "accept a residual model trained for other nominal parameters");
 
@@ -93,6 +100,7 @@ void bind_reference(py::module_& m) {
       .def_readonly("tip_rmse", &ReferenceMotion::tip_rmse, "RMS tip error over samples 1 .. N [m]")
       .def_readonly("max_tip_error", &ReferenceMotion::max_tip_error, "largest tip error over samples 1 .. N [m]")
       .def_readonly("iterations", &ReferenceMotion::iterations, "Gauss-Newton iterations")
+      .def_readonly("model_passes", &ReferenceMotion::model_passes, "evaluations of the residual model along the path")
       .def_readonly("converged", &ReferenceMotion::converged, "relative cost decrease below the tolerance")
       .def_readonly("bound_active_samples", &ReferenceMotion::bound_active_samples,
                     "samples with |u| or |du| at its bound")

@@ -20,7 +20,9 @@ using Clock = std::chrono::steady_clock;
 
 constexpr std::array<double, 6> kStepLengths = {1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125};
 constexpr double kDivergence = 1e6;  // a forward pass whose |x| or |u| reaches this failed
-constexpr double kResidualTolerance = 1e-5;  // relative change of the residuals at which they have settled
+// Relative change of the residuals in an update at which they have settled, and below which an update that does not
+// improve the motion still counts as settled.
+constexpr double kResidualTolerance = 1e-5, kResidualSettled = 1e-3;
 constexpr int kPolicyPasses = 10;    // Riccati passes per iteration to settle the bounds the policy meets
 // Levenberg-Marquardt terms on Qww's diagonal, relative to its largest diagonal entry along the path without them.
 // (Measured against Marquardt's per-stage scaling and a regularization of V_xx: fewer iterations and lower costs.)
@@ -518,16 +520,19 @@ void ReferenceMotionPlanner::optimize() {
     linearize();
     settle_policy();
     frozen_residuals_ = false;
-    bool accepted = roll_out_policy(0.0);
-    if (accepted) {
-      candidate_.cost = trajectory_cost(candidate_);
-      const double change = (candidate_.r - offsets_).cwiseAbs().maxCoeff();
-      const bool settled = change <= kResidualTolerance * offsets_.cwiseAbs().maxCoeff();
-      accepted = settled || candidate_.cost < motion_.cost;
-      converged = settled || (accepted && motion_.cost - candidate_.cost <= settings_.tolerance * motion_.cost);
-    }
-    if (!accepted) {
+    if (!roll_out_policy(0.0)) {
       current_.swap(motion_);
+      break;
+    }
+    candidate_.cost = trajectory_cost(candidate_);
+    const double change = (candidate_.r - offsets_).cwiseAbs().maxCoeff() /
+                          std::max(offsets_.cwiseAbs().maxCoeff(), std::numeric_limits<double>::min());
+    converged = change <= kResidualTolerance ||
+                std::abs(motion_.cost - candidate_.cost) <= settings_.tolerance * motion_.cost;
+    if (!converged && !(candidate_.cost < motion_.cost)) {
+      // No better motion of the model along this update: done (settled, if the residuals hardly moved).
+      current_.swap(motion_);
+      converged = change <= kResidualSettled;
       break;
     }
     current_.swap(candidate_);

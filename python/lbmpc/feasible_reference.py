@@ -41,7 +41,8 @@ class FeasibleReference:
     model's d_k = x_{k+1} - f_nom(x_k, u_k) along the motion (zero without one); ``tip_rmse`` and ``max_tip_error``
     [m] against the tip reference over samples 1 .. N; ``iterations`` Gauss-Newton iterations; ``converged`` whether
     the relative cost decrease fell below the tolerance; ``bound_active_samples`` samples with an input or an
-    increment at its bound; ``cost`` the optimized cost; ``seconds`` the planner's wall time."""
+    increment at its bound; ``cost`` the optimized cost; ``model_passes`` evaluations of the residual model along the
+    whole path; ``seconds`` the planner's wall time."""
 
     states: np.ndarray
     inputs: np.ndarray
@@ -53,6 +54,7 @@ class FeasibleReference:
     converged: bool
     bound_active_samples: int
     cost: float
+    model_passes: int
     seconds: float
 
     def window(self, k: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -126,6 +128,7 @@ def feasible_reference(
         converged=motion.converged,
         bound_active_samples=motion.bound_active_samples,
         cost=motion.cost,
+        model_passes=motion.model_passes,
         seconds=motion.seconds,
     )
     if result.bound_active_samples > 0:

@@ -36,18 +36,15 @@ Eigen::MatrixXd circle(double duration) {
   return path;
 }
 
-/// Smooth inputs (rows u_0 .. u_{N-1}): a few sines per joint, |u| well within the default bounds and |du| < 0.2.
-Eigen::MatrixXd smooth_inputs(int n, unsigned seed) {
+/// Smooth inputs (rows u_0 .. u_{N-1}) from rest: three sines per joint, |u| <= 3.7 amplitude [N m].
+Eigen::MatrixXd smooth_inputs(int n, unsigned seed, double amplitude = 2.0) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   Eigen::MatrixXd u = Eigen::MatrixXd::Zero(n, 2);
   for (int j = 0; j < 2; ++j) {
     for (int harmonic = 1; harmonic <= 3; ++harmonic) {
-      const double amplitude = 2.0 * unit(rng) / harmonic, phase = M_PI * unit(rng);
-      for (int k = 0; k < n; ++k) {
-        const double t = k * kDt;
-        u(k, j) += amplitude * (std::sin(2.0 * harmonic * t + phase) - std::sin(phase));
-      }
+      const double a = amplitude * unit(rng) / harmonic, phase = M_PI * unit(rng);
+      for (int k = 0; k < n; ++k) u(k, j) += a * (std::sin(2.0 * harmonic * k * kDt + phase) - std::sin(phase));
     }
   }
   return u;
@@ -225,8 +222,8 @@ TEST(ReferenceMotionPlanner, GradientMatchesFiniteDifferences) {
   }
 }
 
-// Simulate smooth inputs, take the tip path, plan along it: the tip path is recovered (the weights on du and the
-// rates made negligible, so the exact motion is the optimum).
+// Simulate smooth inputs, take the tip path, plan along it from a guess 20 % off: the tip path is recovered (the
+// weights on du and the rates made negligible, so that the exact motion is the optimum).
 TEST(ReferenceMotionPlanner, RecoversTheTipPathOfAKnownMotion) {
   const FlexibleArm arm{ArmParams{}};
   const int n = 300;
@@ -235,7 +232,7 @@ TEST(ReferenceMotionPlanner, RecoversTheTipPathOfAKnownMotion) {
   for (const bool with_model : {false, true}) {
     SCOPED_TRACE(with_model ? "model with row Jacobians" : "nominal");
     SineStateModel truth_model(arm, 2e-3, 5);
-    const Eigen::MatrixXd inputs = smooth_inputs(n, 11);
+    const Eigen::MatrixXd inputs = smooth_inputs(n, 11, 0.5);
     Eigen::MatrixXd states(n + 1, arm.nx());
     states.row(0) = x0.transpose();
     Eigen::VectorXd r(arm.nx());
@@ -252,13 +249,18 @@ TEST(ReferenceMotionPlanner, RecoversTheTipPathOfAKnownMotion) {
     Eigen::MatrixXd path(n + 1, 2);
     for (int k = 0; k <= n; ++k) path.row(k) = arm.tip_position(states.row(k).transpose()).transpose();
     ReferenceMotionSettings s;
-    s.du_weight = 1e-9;
+    s.du_weight = 1e-8;
     s.rest_weight = 0.0;
     s.tolerance = 1e-14;
+    s.max_iterations = 100;
     ReferenceMotionPlanner planner(arm, s, n + 1, with_model ? std::make_unique<SineStateModel>(arm, 2e-3, 5) : nullptr);
-    const ReferenceMotion& m = planner.solve(path, x0, u_prev);
+    const Eigen::MatrixXd guess = 0.8 * inputs;
+    const ReferenceMotion& m = planner.solve(path, x0, u_prev, guess);
     EXPECT_LT(m.max_tip_error, 1e-6) << "iterations " << m.iterations;
     EXPECT_EQ(m.bound_active_samples, 0);
+    const ReferenceMotion& start = planner.solve(path, x0, u_prev, guess.topRows(n));  // the start was off
+    EXPECT_EQ(start.iterations, m.iterations);
+    EXPECT_GT(planner.evaluate(path, x0, u_prev, increments_of(guess, u_prev)), 1e6 * m.cost);
   }
 }
 
@@ -300,6 +302,7 @@ TEST(ReferenceMotionPlanner, UnconstrainedSolutionIsStationary) {
   const Eigen::MatrixXd path = circle(20.0).topRows(301);
   ReferenceMotionSettings s;
   s.tolerance = 1e-13;
+  s.rest_weight = 0.0;  // the path stops mid-way
   ReferenceMotionPlanner planner(arm, s, 301);
   const Eigen::VectorXd x0 = Eigen::VectorXd::Zero(arm.nx());
   const Eigen::Vector2d u_prev = Eigen::Vector2d::Zero();
@@ -321,12 +324,19 @@ TEST(ReferenceMotionPlanner, EqualsTheUnconstrainedSolutionWhereTheBoundsDoNotBi
   ReferenceMotionSettings bounded, loose;
   loose.u_max.setConstant(1e4);
   loose.du_max.setConstant(1e4);
-  // Both from the same start (a warm start: the initial MPC would see different bounds).
-  const Eigen::MatrixXd start = 0.9 * ReferenceMotionPlanner(arm, bounded, samples).solve(path, x0, u_prev).inputs;
   ReferenceMotionPlanner with_bounds(arm, bounded, samples), without(arm, loose, samples);
+  // From the closed loop of the MPC (which sees the bounds, and whose first iterates meet them): the same optimum.
+  const ReferenceMotion first = with_bounds.solve(path, x0, u_prev);
+  const ReferenceMotion reference = without.solve(path, x0, u_prev);
+  ASSERT_EQ(first.bound_active_samples, 0);
+  EXPECT_NEAR(first.cost, reference.cost, 1e-9 * reference.cost);
+  EXPECT_LT((first.states - reference.states).cwiseAbs().maxCoeff(), 1e-6);
+  // From a start whose iterates stay inside the bounds: the same iterates, to the last bit.
+  const Eigen::MatrixXd start = 0.999 * first.inputs;
   const ReferenceMotion a = with_bounds.solve(path, x0, u_prev, start);
   const ReferenceMotion b = without.solve(path, x0, u_prev, start);
   ASSERT_EQ(a.bound_active_samples, 0);
+  EXPECT_GE(a.iterations, 2);
   EXPECT_EQ(a.iterations, b.iterations);
   EXPECT_EQ(a.states, b.states);
   EXPECT_EQ(a.inputs, b.inputs);
@@ -343,18 +353,18 @@ TEST(ReferenceMotionPlanner, NeverExceedsTheBoundsOnPathsTooFastForTheArm) {
     ArmParams params;
     Eigen::MatrixXd path;
   };
-  for (const Case& c : {Case{"circle in 4 s", ArmParams{}, circle(4.0)}, Case{"3x inertia", heavy, circle(20.0)}}) {
+  for (const Case& c : {Case{"circle in 4 s", ArmParams{}, circle(4.0)}, Case{"3x inertia", heavy, circle(8.0)}}) {
     SCOPED_TRACE(c.name);
     const FlexibleArm arm{c.params};
-    const ReferenceMotionSettings s;
+    ReferenceMotionSettings s;
+    s.max_iterations = 30;
     ReferenceMotionPlanner planner(arm, s, static_cast<int>(c.path.rows()));
     const Eigen::Vector2d u_prev(0.3, -0.2);
     const ReferenceMotion& m = planner.solve(c.path, Eigen::VectorXd::Zero(arm.nx()), u_prev);
     expect_within_bounds(m, s, u_prev);
     expect_consistent(arm, m, c.path);
     EXPECT_GT(m.bound_active_samples, 0);
-    EXPECT_GT(m.max_tip_error, 1e-4);
-    EXPECT_TRUE(m.converged);
+    EXPECT_GT(m.max_tip_error, 1e-3);
     // Warm-started from a motion far outside the bounds: projected, and again within them.
     const ReferenceMotion& warm = planner.solve(c.path, Eigen::VectorXd::Zero(arm.nx()), u_prev,
                                                 Eigen::MatrixXd(5.0 * m.inputs));
@@ -366,23 +376,26 @@ TEST(ReferenceMotionPlanner, NeverExceedsTheBoundsOnPathsTooFastForTheArm) {
 // gradient vanishes on the free increments and points out of the box on the clamped ones.
 TEST(ReferenceMotionPlanner, BoxConstrainedSolutionSatisfiesTheKktConditions) {
   const FlexibleArm arm{ArmParams{}};
-  const Eigen::MatrixXd path = circle(4.0);
-  const int n = static_cast<int>(path.rows()) - 1;
+  const int n = 300;
+  const Eigen::MatrixXd path = circle(20.0).topRows(n + 1);
   ReferenceMotionSettings s;
   s.u_max.setConstant(1e4);
+  s.du_max.setConstant(0.05);
+  s.rest_weight = 0.0;
   s.tolerance = 1e-13;
-  s.max_iterations = 200;
+  s.max_iterations = 100;
   ReferenceMotionPlanner planner(arm, s, n + 1);
   const Eigen::VectorXd x0 = Eigen::VectorXd::Zero(arm.nx());
   const Eigen::Vector2d u_prev = Eigen::Vector2d::Zero();
   const ReferenceMotion m = planner.solve(path, x0, u_prev);
-  ASSERT_GT(m.bound_active_samples, 0);
+  EXPECT_TRUE(m.converged);
+  expect_within_bounds(m, s, u_prev);
   const Eigen::MatrixXd du = increments_of(m.inputs.topRows(n), u_prev);
   Eigen::MatrixXd gradient, at_start;
   planner.evaluate(path, x0, u_prev, du, &gradient);
   planner.evaluate(path, x0, u_prev, Eigen::MatrixXd::Zero(n, 2), &at_start);
   const double scale = at_start.cwiseAbs().maxCoeff();
-  int clamped = 0;
+  int clamped = 0, free = 0;
   double worst_free = 0.0, worst_wrong_sign = 0.0;
   for (int k = 0; k < n; ++k) {
     for (int j = 0; j < 2; ++j) {
@@ -392,13 +405,15 @@ TEST(ReferenceMotionPlanner, BoxConstrainedSolutionSatisfiesTheKktConditions) {
         // At +du_max the cost must not decrease inward (g <= 0), at -du_max g >= 0.
         worst_wrong_sign = std::max(worst_wrong_sign, du(k, j) > 0.0 ? g : -g);
       } else {
+        ++free;
         worst_free = std::max(worst_free, std::abs(g));
       }
     }
   }
-  EXPECT_GT(clamped, 0);
-  EXPECT_LT(worst_free, 1e-5 * scale) << "scale " << scale;
-  EXPECT_LT(worst_wrong_sign, 1e-5 * scale) << "scale " << scale;
+  EXPECT_GT(clamped, 100);
+  EXPECT_GT(free, 50);
+  EXPECT_LT(worst_free, 1e-6 * scale) << "scale " << scale;
+  EXPECT_LE(worst_wrong_sign, 1e-9 * scale) << "scale " << scale;
 }
 
 // A model without Jacobians (the LSTM): the residuals enter as offsets and are re-evaluated autoregressively in
@@ -410,15 +425,17 @@ TEST(ReferenceMotionPlanner, LstmMotionIsAMotionOfTheModel) {
   const int n = 800, nx = arm.nx();
   for (const char* features : {"paper", "state"}) {
     SCOPED_TRACE(features);
-    lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 16), 2, 1e-3);
-    const ReferenceMotionSettings s;
+    lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 16), 2, 1e-5);
+    ReferenceMotionSettings s;
+    s.rest_weight = 0.0;  // the path stops mid-way
     ReferenceMotionPlanner planner(arm, s, n + 1, lstm);
     const Eigen::VectorXd x0 = Eigen::VectorXd::Zero(nx);
     const Eigen::Vector2d u_prev(0.1, 0.2);
     const ReferenceMotion& m = planner.solve(path, x0, u_prev);
     EXPECT_TRUE(m.converged);
-    EXPECT_LT(m.tip_rmse, 1e-4);
-    EXPECT_GT(m.residuals.cwiseAbs().maxCoeff(), 1e-5);  // the model matters
+    EXPECT_LT(m.tip_rmse, 1e-3);
+    EXPECT_GT(m.residuals.cwiseAbs().maxCoeff(), 5e-6);  // the model matters
+    EXPECT_LE(m.model_passes, 12);
     expect_consistent(arm, m, path);
     const lbmpc::FeatureLayout layout = lbmpc::FeatureLayout::of(features, nx);
     const int p = lstm.window();

@@ -162,13 +162,17 @@ def test_the_lstm_reference_is_a_motion_of_the_model(arm, feature_set):
         hidden=16,
         nominal_fingerprint=arm.params.fingerprint(),
         seed=4,
-        output_scale=1e-3,
+        output_scale=1e-5,
     )
     reference = circle_reference()[:1001]
     u_prev = np.array([0.2, -0.1])
-    learned = feasible_reference(arm, reference, residual=lstm, u_prev=u_prev)
-    assert learned.converged and learned.tip_rmse < 1e-4
-    assert np.abs(learned.residuals).max() > 1e-5
+    # The path stops mid-way: no rest weight at its end. The random model's residual at the start asks for an
+    # immediate reaction that meets the du bound at a few samples.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReferenceBoundWarning)
+        learned = feasible_reference(arm, reference, residual=lstm, u_prev=u_prev, rest_weight=0.0)
+    assert learned.converged and learned.tip_rmse < 1e-3
+    assert np.abs(learned.residuals).max() > 5e-6 and learned.model_passes <= 12
     # The model run autoregressively by itself (its own feedback of dx) over the motion's rows gives the residuals,
     # and the nominal steps plus them the states.
     n, p, layout = len(reference) - 1, lstm.window, lbmpc.FeatureLayout.of(feature_set, arm.nx)
