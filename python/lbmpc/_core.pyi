@@ -17,6 +17,9 @@ __all__: list[str] = [
     "FlexibleArm",
     "Lstm",
     "MpcSettings",
+    "ReferenceMotion",
+    "ReferenceMotionPlanner",
+    "ReferenceMotionSettings",
 ]
 
 class ArmParams:
@@ -541,6 +544,184 @@ class Controller:
         """
     @property
     def settings(self) -> MpcSettings:
+        """
+        a copy of the settings
+        """
+
+class ReferenceMotionSettings:
+    """
+    Settings of ReferenceMotionPlanner: J = tip_weight sum |tip_k - ref_k|^2 + du_weight sum |du_k|^2 + rest_weight |rates(x_N)|^2 subject to |u| <= u_max, |du| <= du_max. u_max and du_max take a number (both joints) or two values. ValueError naming a bad field.
+    """
+    def __init__(
+        self,
+        *,
+        dt: float = 0.01,
+        substeps: int = 1,
+        tip_weight: float = 10000.0,
+        du_weight: float = 0.01,
+        rest_weight: float = 100.0,
+        u_max: ArrayLike = 20.0,
+        du_max: ArrayLike = 1.0,
+        max_iterations: int = 50,
+        tolerance: float = 1e-09,
+        max_residual_updates: int = 20,
+        initial_horizon: int = 10,
+        allow_fingerprint_mismatch: bool = False,
+    ) -> None: ...
+    @property
+    def allow_fingerprint_mismatch(self) -> bool:
+        """
+        accept a residual model trained for other nominal parameters
+        """
+    @property
+    def dt(self) -> float:
+        """
+        sampling time [s]
+        """
+    @property
+    def du_max(self) -> NDArray[np.float64]:
+        """
+        [N m] per sample, per joint
+        """
+    @property
+    def du_weight(self) -> float:
+        """
+        on the increments [1/(N m)^2]
+        """
+    @property
+    def initial_horizon(self) -> int:
+        """
+        horizon of the MPC whose closed loop is the default start
+        """
+    @property
+    def max_iterations(self) -> int:
+        """
+        Gauss-Newton iterations per solve
+        """
+    @property
+    def max_residual_updates(self) -> int:
+        """
+        updates of the frozen residuals of a model without Jacobians
+        """
+    @property
+    def rest_weight(self) -> float:
+        """
+        on the rates at the end
+        """
+    @property
+    def substeps(self) -> int:
+        """
+        RK4 substeps per sample
+        """
+    @property
+    def tip_weight(self) -> float:
+        """
+        on the tip error [1/m^2]
+        """
+    @property
+    def tolerance(self) -> float:
+        """
+        relative cost decrease to stop at
+        """
+    @property
+    def u_max(self) -> NDArray[np.float64]:
+        """
+        [N m], per joint
+        """
+
+class ReferenceMotion:
+    """
+    A reference motion (ReferenceMotionPlanner.solve); rows are samples.
+    """
+    @property
+    def bound_active_samples(self) -> int:
+        """
+        samples with |u| or |du| at its bound
+        """
+    @property
+    def converged(self) -> bool:
+        """
+        relative cost decrease below the tolerance
+        """
+    @property
+    def cost(self) -> float:
+        """
+        J
+        """
+    @property
+    def inputs(self) -> NDArray[np.float64]:
+        """
+        (N+1, 2): u_0 .. u_{N-1}, the last repeated [N m]
+        """
+    @property
+    def iterations(self) -> int:
+        """
+        Gauss-Newton iterations
+        """
+    @property
+    def max_tip_error(self) -> float:
+        """
+        largest tip error over samples 1 .. N [m]
+        """
+    @property
+    def model_passes(self) -> int:
+        """
+        evaluations of the residual model along the path
+        """
+    @property
+    def residuals(self) -> NDArray[np.float64]:
+        """
+        (N, nx): r_k = x_{k+1} - f_nom(x_k, u_k), the residual model's (zero without one)
+        """
+    @property
+    def seconds(self) -> float:
+        """
+        wall time of the solve [s]
+        """
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """
+        (N+1, nx): x_0 .. x_N
+        """
+    @property
+    def tip(self) -> NDArray[np.float64]:
+        """
+        (N+1, 2): tip of the states [m]
+        """
+    @property
+    def tip_rmse(self) -> float:
+        """
+        RMS tip error over samples 1 .. N [m]
+        """
+
+class ReferenceMotionPlanner:
+    """
+    Reference motions of a prediction model (nominal, or nominal + residual) along tip paths of `samples` rows: box-constrained iterative LQR within the input bounds. residual: None, an lbmpc.Lstm, or a Python residual model as accepted by Controller (that one keeps the GIL).
+    """
+    def __init__(
+        self, *, nominal: FlexibleArm, settings: ReferenceMotionSettings = ..., samples: int, residual: ArrayLike = None
+    ) -> None: ...
+    def evaluate(
+        self, tip_path: ArrayLike, x0: ArrayLike, u_prev: ArrayLike, increments: ArrayLike
+    ) -> tuple[float, NDArray[np.float64]]:
+        """
+        (J, dJ/d du (N, 2)) of the increments du_0 .. du_{N-1} (N, 2) rolled out on the prediction model (no bounds), the gradient through the planner's linearization.
+        """
+    def solve(
+        self, tip_path: ArrayLike, x0: ArrayLike, u_prev: ArrayLike, initial_inputs: ArrayLike = None
+    ) -> ReferenceMotion:
+        """
+        The motion along tip_path (samples, 2) [m] from x0 (nx,) with the previous input u_prev (2,), started from the rigid-reference MPC's closed loop or from initial_inputs (N or N+1, 2) [N m] (a warm start).
+        """
+    @property
+    def has_residual_model(self) -> bool: ...
+    @property
+    def samples(self) -> int:
+        """
+        rows of the tip paths (N + 1)
+        """
+    @property
+    def settings(self) -> ReferenceMotionSettings:
         """
         a copy of the settings
         """

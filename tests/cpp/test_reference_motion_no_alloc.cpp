@@ -90,22 +90,22 @@ TEST(ReferenceMotionNoAllocation, WarmStartedSolveDoesNotAllocate) {
   const Eigen::MatrixXd path = slow_circle(samples);
   const Eigen::VectorXd x0 = Eigen::VectorXd::Zero(arm.nx());
   const Eigen::Vector2d u_prev = Eigen::Vector2d::Zero();
-  const lbmpc::Lstm small = lbmpc::Lstm::random(arm_lstm_metadata(arm, "state", 16), 1, 1e-3);
-  const lbmpc::Lstm large = lbmpc::Lstm::random(arm_lstm_metadata(arm, "paper", 256), 2, 1e-4);
+  const lbmpc::Lstm small = lbmpc::Lstm::random(arm_lstm_metadata(arm, "state", 16), 1, 1e-5);
+  const lbmpc::Lstm large = lbmpc::Lstm::random(arm_lstm_metadata(arm, "paper", 256), 2, 1e-5);
   ASSERT_TRUE(large.uses_wavefront());
   for (const lbmpc::Lstm* lstm : {static_cast<const lbmpc::Lstm*>(nullptr), &small, &large}) {
     lbmpc::ReferenceMotionSettings settings;
     settings.max_iterations = 4;
+    settings.du_max.setConstant(0.05);  // the guess below is beyond it: bounds active, every branch runs
     auto planner = lstm ? std::make_unique<lbmpc::ReferenceMotionPlanner>(arm, settings, samples, *lstm)
                         : std::make_unique<lbmpc::ReferenceMotionPlanner>(arm, settings, samples);
-    // From a guess that is not the solution, with a bound active (a cap on joint 1), so every branch runs.
     Eigen::MatrixXd start = planner->solve(path, x0, u_prev).inputs;
     start.col(0) = 1.4 * start.col(0);
-    lbmpc::ReferenceMotionSettings capped = settings;
     const auto [eigen, heap] = allocations_in([&] { planner->solve(path, x0, u_prev, start); });
     EXPECT_EQ(eigen, 0) << "Eigen heap allocations inside ReferenceMotionPlanner::solve";
     EXPECT_EQ(heap, 0) << "heap allocations inside ReferenceMotionPlanner::solve";
-    EXPECT_GE(planner->result().iterations, 2);
+    EXPECT_GE(planner->result().iterations, 2) << (lstm ? lstm->hidden() : 0) << " cost " << planner->result().cost;
+    EXPECT_GT(planner->result().bound_active_samples, 0);
   }
 }
 
