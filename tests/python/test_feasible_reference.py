@@ -149,7 +149,9 @@ def test_a_model_of_the_exact_mismatch_gives_a_motion_of_the_actual_arm(arm):
     assert np.abs(tips - learned.tip).max() < 1e-6
     assert learned.tip_rmse < 5e-5
     # The nominal reference does not follow the path on the actual arm.
-    nominal_tips = np.array([actual.tip_position(s) for s in simulate(actual, x0, feasible_reference(arm, reference).inputs)])
+    nominal_tips = np.array(
+        [actual.tip_position(s) for s in simulate(actual, x0, feasible_reference(arm, reference).inputs)]
+    )
     assert np.linalg.norm(nominal_tips - reference, axis=1).max() > 1e-2
 
 
