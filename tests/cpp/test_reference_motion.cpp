@@ -353,11 +353,11 @@ TEST(ReferenceMotionPlanner, NeverExceedsTheBoundsOnPathsTooFastForTheArm) {
     ArmParams params;
     Eigen::MatrixXd path;
   };
-  for (const Case& c : {Case{"circle in 4 s", ArmParams{}, circle(4.0)}, Case{"3x inertia", heavy, circle(8.0)}}) {
+  for (const Case& c : {Case{"circle in 4 s", ArmParams{}, circle(4.0)}, Case{"3x inertia", heavy, circle(6.0)}}) {
     SCOPED_TRACE(c.name);
     const FlexibleArm arm{c.params};
     ReferenceMotionSettings s;
-    s.max_iterations = 30;
+    s.max_iterations = 20;
     ReferenceMotionPlanner planner(arm, s, static_cast<int>(c.path.rows()));
     const Eigen::Vector2d u_prev(0.3, -0.2);
     const ReferenceMotion& m = planner.solve(c.path, Eigen::VectorXd::Zero(arm.nx()), u_prev);
