@@ -73,7 +73,8 @@ struct ReferenceMotion {
 ///  - A model without (an LSTM): the residuals along the current motion are frozen as offsets (the iterations are
 ///    then exact Gauss-Newton for that fixed-offset model), then re-evaluated along the result by one rollout of
 ///    its policy through the model, until they settle (max_residual_updates). One model pass per update instead of
-///    one per line-search trial (6 instead of 66 on the circle with a hidden-16 LSTM, same motion).
+///    one per line-search trial: on the circle with the hidden-512 LSTM 4 passes and 19 s instead of 73 passes and
+///    306 s (CPU, same motion); a model pass is sequential (dx_k = r_{k-1}), about 4 s for hidden 512.
 /// Either way the result is a motion of the model; its optimality is that of the linearization (exact for the
 /// nominal model).
 ///
