@@ -428,6 +428,7 @@ TEST(ReferenceMotionPlanner, LstmMotionIsAMotionOfTheModel) {
     lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 16), 2, 1e-5);
     ReferenceMotionSettings s;
     s.rest_weight = 0.0;  // the path stops mid-way
+    s.max_iterations = 100;  // shared by the residual updates: the "state" model took 63 (5 passes)
     ReferenceMotionPlanner planner(arm, s, n + 1, lstm);
     const Eigen::VectorXd x0 = Eigen::VectorXd::Zero(nx);
     const Eigen::Vector2d u_prev(0.1, 0.2);
