@@ -1,16 +1,25 @@
 # OSQP 0.6.3 C library, compiled from its sources as a static PIC library ("vendored build").
-# The sources are fetched and checksum-verified by scripts/fetch_osqp.sh (make osqp-sources), never committed.
+# The sources (cmake/osqp_sources.cmake: URL and SHA-256) are fetched and checksum-verified by
+# cmake/fetch_osqp.cmake into third_party/ when missing, never committed; the sdist carries them.
 # We compile the listed sources ourselves instead of add_subdirectory(): OSQP's own CMakeLists wants an
 # osqp_demo source the tarball lacks, routes printing through the Python C API when PYTHON is set, and asks
 # for cmake_minimum_required(3.2), which CMake 4 refuses.
+include("${CMAKE_CURRENT_LIST_DIR}/fetch_osqp.cmake")
 
-set(LBMPC_OSQP_SOURCE_DIR "${PROJECT_SOURCE_DIR}/third_party/osqp-0.6.7.post3/osqp_sources"
+set(_lbmpc_osqp_default_dir "${PROJECT_SOURCE_DIR}/third_party/${LBMPC_OSQP_SOURCE_SUBDIR}")
+set(LBMPC_OSQP_SOURCE_DIR "${_lbmpc_osqp_default_dir}"
     CACHE PATH "OSQP 0.6.x C source tree (the osqp_sources folder of the osqp==0.6.7.post3 sdist)")
+option(LBMPC_OSQP_DOWNLOAD "Download the OSQP sources into third_party/ when they are missing" ON)
 
 if(NOT EXISTS "${LBMPC_OSQP_SOURCE_DIR}/src/osqp.c")
-  message(FATAL_ERROR
-    "OSQP sources not found in LBMPC_OSQP_SOURCE_DIR='${LBMPC_OSQP_SOURCE_DIR}'.\n"
-    "Run 'make osqp-sources' (or scripts/fetch_osqp.sh) first, or pass -DLBMPC_OSQP_SOURCE_DIR=<path>.")
+  if(LBMPC_OSQP_DOWNLOAD AND LBMPC_OSQP_SOURCE_DIR STREQUAL _lbmpc_osqp_default_dir)
+    lbmpc_fetch_osqp("${PROJECT_SOURCE_DIR}/third_party")
+  else()
+    message(FATAL_ERROR
+      "OSQP sources not found in LBMPC_OSQP_SOURCE_DIR='${LBMPC_OSQP_SOURCE_DIR}' (LBMPC_OSQP_DOWNLOAD="
+      "${LBMPC_OSQP_DOWNLOAD}). Configure with -DLBMPC_OSQP_DOWNLOAD=ON and the default LBMPC_OSQP_SOURCE_DIR, "
+      "run 'cmake -P cmake/fetch_osqp.cmake', or pass -DLBMPC_OSQP_SOURCE_DIR=<path>.")
+  endif()
 endif()
 
 set(_osqp "${LBMPC_OSQP_SOURCE_DIR}")
@@ -59,9 +68,11 @@ add_library(osqp_vendored STATIC
   ${_qdldl}/amd/src/amd_valid.c
   ${_qdldl}/amd/src/SuiteSparse_config.c
 )
-set_target_properties(osqp_vendored PROPERTIES POSITION_INDEPENDENT_CODE ON C_STANDARD 99)
+# Installed (cmake --install) as liblbmpc_osqp.a, a link-only dependency of lbmpc::core: its headers stay private.
+set_target_properties(osqp_vendored PROPERTIES POSITION_INDEPENDENT_CODE ON C_STANDARD 99
+                                               OUTPUT_NAME lbmpc_osqp EXPORT_NAME osqp_vendored)
 target_include_directories(osqp_vendored SYSTEM PUBLIC
-  "${_osqp_gen}" "${_osqp}/include")
+  "$<BUILD_INTERFACE:${_osqp_gen}>" "$<BUILD_INTERFACE:${_osqp}/include>")
 target_include_directories(osqp_vendored PRIVATE
   "${_osqp}/lin_sys" "${_qdldl}" "${_qdldl}/qdldl_sources/include" "${_qdldl}/amd/include")
 target_compile_definitions(osqp_vendored PUBLIC DLONG)
