@@ -6,6 +6,7 @@ option(LBMPC_BUILD_TESTS "Build the C++ unit tests (GoogleTest, run by ctest)" O
 option(LBMPC_BUILD_BENCH "Build the C++ benchmarks in bench/" OFF)
 option(LBMPC_SANITIZE "Build everything with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(LBMPC_NATIVE "Compile for this machine's CPU (-march=native); turn off for portable wheels" ON)
+option(LBMPC_BUILD_FUZZ "Build the libFuzzer harnesses in fuzz/ (clang only)" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -31,6 +32,15 @@ if(LBMPC_NATIVE)
     endif()
   endif()
 endif()
+
+# Eigen's alignment is part of our binary interface (cpp/include/lbmpc/eigen_abi.hpp, the one definition of the
+# value): every target here is compiled with it, and lbmpc::core hands it to consumers.
+file(STRINGS "${PROJECT_SOURCE_DIR}/cpp/include/lbmpc/eigen_abi.hpp" _lbmpc_align
+     REGEX "^#define LBMPC_EIGEN_ALIGN_BYTES [0-9]+$")
+string(REGEX REPLACE ".* " "" LBMPC_EIGEN_ALIGN_BYTES "${_lbmpc_align}")
+set(LBMPC_EIGEN_ABI_DEFINITIONS
+    EIGEN_MAX_ALIGN_BYTES=${LBMPC_EIGEN_ALIGN_BYTES} EIGEN_MAX_STATIC_ALIGN_BYTES=${LBMPC_EIGEN_ALIGN_BYTES})
+add_compile_definitions(${LBMPC_EIGEN_ABI_DEFINITIONS})
 
 find_package(Eigen3 3.4 QUIET NO_MODULE)
 if(NOT Eigen3_FOUND)
@@ -59,10 +69,32 @@ add_library(lbmpc_core STATIC
   cpp/src/residual_predictor.cpp
   cpp/src/controller.cpp
 )
-target_include_directories(lbmpc_core PUBLIC "${PROJECT_SOURCE_DIR}/cpp/include")
-target_link_libraries(lbmpc_core PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json osqp::osqp)
+include(GNUInstallDirs)
+target_include_directories(lbmpc_core PUBLIC "$<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/cpp/include>"
+                                             "$<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>")
+# nlohmann_json is header-only and used by the sources alone: not a requirement of the installed package.
+target_link_libraries(lbmpc_core PUBLIC Eigen3::Eigen
+                                 PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json> osqp::osqp)
+target_compile_definitions(lbmpc_core INTERFACE ${LBMPC_EIGEN_ABI_DEFINITIONS})
+target_compile_features(lbmpc_core PUBLIC cxx_std_17)
 target_compile_options(lbmpc_core PRIVATE -Wall -Wextra -Wpedantic)
-set_target_properties(lbmpc_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+set_target_properties(lbmpc_core PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME core)
+add_library(lbmpc::core ALIAS lbmpc_core)
+
+# ---- C++ package: cmake --install <build> [--prefix P] installs headers, liblbmpc_core.a (+ liblbmpc_osqp.a, which
+# it links) and lib/cmake/lbmpc, for find_package(lbmpc CONFIG REQUIRED) + target_link_libraries(app lbmpc::core).
+# Component "cpp", the default; the Python module is component "python", installed only when asked for (the wheel).
+include(CMakePackageConfigHelpers)
+set(LBMPC_CMAKE_DIR "${CMAKE_INSTALL_LIBDIR}/cmake/lbmpc")
+install(TARGETS lbmpc_core osqp_vendored EXPORT lbmpcTargets
+        ARCHIVE DESTINATION "${CMAKE_INSTALL_LIBDIR}" COMPONENT cpp)
+install(DIRECTORY cpp/include/lbmpc DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}" COMPONENT cpp)
+install(EXPORT lbmpcTargets NAMESPACE lbmpc:: DESTINATION "${LBMPC_CMAKE_DIR}" COMPONENT cpp)
+configure_package_config_file(cmake/lbmpcConfig.cmake.in "${PROJECT_BINARY_DIR}/lbmpcConfig.cmake"
+                              INSTALL_DESTINATION "${LBMPC_CMAKE_DIR}")
+write_basic_package_version_file("${PROJECT_BINARY_DIR}/lbmpcConfigVersion.cmake" COMPATIBILITY SameMinorVersion)
+install(FILES "${PROJECT_BINARY_DIR}/lbmpcConfig.cmake" "${PROJECT_BINARY_DIR}/lbmpcConfigVersion.cmake"
+        DESTINATION "${LBMPC_CMAKE_DIR}" COMPONENT cpp)
 
 # ---- Python module -------------------------------------------------------------------------------
 if(LBMPC_BUILD_PYTHON)
@@ -76,7 +108,7 @@ if(LBMPC_BUILD_PYTHON)
   )
   target_link_libraries(_core PRIVATE lbmpc_core)
   target_compile_options(_core PRIVATE -Wall -Wextra)
-  install(TARGETS _core LIBRARY DESTINATION lbmpc)
+  install(TARGETS _core LIBRARY DESTINATION lbmpc COMPONENT python EXCLUDE_FROM_ALL)
 endif()
 
 # ---- C++ tests and benchmarks ----------------------------------------------------------------------
@@ -86,4 +118,7 @@ if(LBMPC_BUILD_TESTS)
 endif()
 if(LBMPC_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+if(LBMPC_BUILD_FUZZ)
+  add_subdirectory(fuzz)
 endif()

@@ -1,5 +1,6 @@
 #pragma once
 // Prefetching of a computation's working set after something else has streamed through the caches.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>

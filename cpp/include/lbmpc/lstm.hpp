@@ -1,5 +1,6 @@
 #pragma once
 // Forward pass of the residual LSTM exported by lbmpc.learning.export (PyTorch nn.LSTM + Linear head), float32.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>

@@ -1,4 +1,5 @@
 #pragma once
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <memory>
 #include <string>

@@ -2,6 +2,7 @@
 // Classical fourth-order Runge-Kutta for xdot = f(x, u) with u held over the step, and the exact Jacobians of
 // the discrete map (chain rule through the four stages). Allocation-free: every buffer has a compile-time
 // maximum size.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 
 namespace lbmpc {
