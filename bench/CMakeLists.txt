@@ -10,3 +10,8 @@ target_compile_options(step_latency PRIVATE -Wall -Wextra -Wpedantic)
 add_executable(cache_bypass cache_bypass.cpp)
 target_link_libraries(cache_bypass PRIVATE Eigen3::Eigen)
 target_compile_options(cache_bypass PRIVATE -Wall -Wextra -Wpedantic)
+
+# make soak / CI (10^4 steps): nominal MPC and LB-MPC in closed loop with noise and resets; resident memory, bounds.
+add_executable(soak soak.cpp)
+target_link_libraries(soak PRIVATE lbmpc_core)
+target_compile_options(soak PRIVATE -Wall -Wextra -Wpedantic)
