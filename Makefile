@@ -50,7 +50,7 @@ system-deps:
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMPS)/python-deps: $(VPY) constraints.txt pyproject.toml
+$(STAMPS)/python-deps: $(VPY) constraints.txt pyproject.toml Makefile
 	$(VPY) -m pip install --quiet --upgrade pip
 	$(VPY) -m pip install --quiet -c constraints.txt \
 	  "torch==2.13.0" numpy safetensors tqdm matplotlib \
@@ -125,9 +125,10 @@ test-install: $(EXAMPLE_BUILD)/.built
 
 # ---- Python package from its sdist: the sdist (carrying the OSQP sources), a wheel built from it in pip's isolated
 # build environment with downloads of the sources turned off, installed in a fresh venv, a closed loop run there.
+# (python -P: without it, "-m build" would import the build/ folder.)
 sdist: $(SDIST)
 $(SDIST): $(PACKAGE_SOURCES) $(STAMPS)/python-deps $(OSQP_MARKER)
-	rm -f $@ && $(VPY) -m build --sdist --outdir dist . > build/sdist.log 2>&1 || { cat build/sdist.log; exit 1; }
+	rm -f $@ && $(VPY) -P -m build --sdist --outdir dist . > build/sdist.log 2>&1 || { cat build/sdist.log; exit 1; }
 	@tar -tzf $@ | grep -q "/third_party/.*/osqp_sources/src/osqp.c" || { echo "error: $@ lacks the OSQP sources"; exit 1; }
 	@echo "built $@ ($$(du -k $@ | cut -f1) KiB, with the OSQP sources)"
 
@@ -165,9 +166,9 @@ $(FUZZ_BUILD)/seeds/.made: fuzz/make_corpus.py $(BUILD)/.installed
 # sanitizer report or timeout stops it with the input in build/fuzz/artifacts/ and fails.
 fuzz: $(FUZZ_BUILD)/.built $(FUZZ_BUILD)/seeds/.made
 	@mkdir -p $(FUZZ_BUILD)/corpus $(FUZZ_BUILD)/artifacts
-	set -o pipefail; $(FUZZ_BUILD)/lstm_load_fuzzer -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+	set -o pipefail; $(FUZZ_BUILD)/fuzz/lstm_load_fuzzer -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 	  -timeout=10 -rss_limit_mb=2048 -dict=fuzz/safetensors.dict -artifact_prefix=$(FUZZ_BUILD)/artifacts/ \
-	  $(FUZZ_BUILD)/corpus $(FUZZ_BUILD)/seeds 2>&1 | tee $(FUZZ_BUILD)/last_run.log | grep -v "^#[0-9]"
+	  $(FUZZ_BUILD)/corpus $(FUZZ_BUILD)/seeds 2>&1 | tee $(FUZZ_BUILD)/last_run.log | grep -v -e '^#[0-9]' -e '" # Uses: '
 	@awk '/stat::number_of_executed_units/ {n=$$2} /stat::average_exec_per_sec/ {r=$$2} \
 	  END {printf "fuzz: %d executions in $(FUZZ_SECONDS) s (%d/s), 0 crashes\n", n, r}' $(FUZZ_BUILD)/last_run.log
 

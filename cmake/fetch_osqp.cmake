@@ -29,6 +29,14 @@ function(lbmpc_fetch_osqp third_party_dir)
         "Without network access: put that file at ${archive} and configure again, or pass "
         "-DLBMPC_OSQP_SOURCE_DIR=<an unpacked ${LBMPC_OSQP_SOURCE_SUBDIR} folder>.")
     endif()
+    file(SHA256 "${archive}.part" actual)
+    if(NOT actual STREQUAL LBMPC_OSQP_ARCHIVE_SHA256)
+      file(REMOVE "${archive}.part")
+      message(FATAL_ERROR
+        "lbmpc: the OSQP sources downloaded from ${LBMPC_OSQP_ARCHIVE_URL} have SHA-256 ${actual}, expected "
+        "${LBMPC_OSQP_ARCHIVE_SHA256} (cmake/osqp_sources.cmake): the download was altered or cut short. "
+        "Nothing was kept; configure again to retry.")
+    endif()
     file(RENAME "${archive}.part" "${archive}")
   endif()
 
@@ -36,8 +44,7 @@ function(lbmpc_fetch_osqp third_party_dir)
   if(NOT actual STREQUAL LBMPC_OSQP_ARCHIVE_SHA256)
     message(FATAL_ERROR
       "lbmpc: ${archive} has SHA-256 ${actual}, expected ${LBMPC_OSQP_ARCHIVE_SHA256} "
-      "(cmake/osqp_sources.cmake). Delete the file and configure again; if it happens again, the download is "
-      "being altered.")
+      "(cmake/osqp_sources.cmake). Delete the file and configure again to download it anew.")
   endif()
 
   # Unpack next to the target and rename, so that an interrupted run never leaves a half-unpacked tree behind.
