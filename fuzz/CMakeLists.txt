@@ -1,6 +1,7 @@
 # libFuzzer harness of the weight-file reader (LBMPC_BUILD_FUZZ=ON, clang; `make fuzz` builds it in build/fuzz).
-# The reader's sources are compiled again here with coverage instrumentation and ASan + UBSan: the same two files
-# as tests/cpp's lbmpc_lstm_no_alloc_tests; a file that takes over part of Lstm::load belongs in both lists.
+# The reader's sources are compiled again here with coverage instrumentation and ASan + UBSan: the files that
+# Lstm::load needs (as for tests/cpp's lbmpc_lstm_no_alloc_tests; a file that takes over part of it belongs in both
+# lists). Only these two: the whole core with these flags would cost about 3 min of CPU per build.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "LBMPC_BUILD_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++ "
                       "-DCMAKE_C_COMPILER=clang (Debian: apt-get install clang libclang-rt-dev).")
