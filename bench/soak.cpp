@@ -214,8 +214,10 @@ int main(int argc, char** argv) {
   std::vector<BlockResult> results[2];
   // Per controller, the inputs of the first and of the second block (2 x steps per block).
   const Eigen::Index block_steps = static_cast<Eigen::Index>(o.episode_steps) * episodes_per_block;
-  Eigen::MatrixXd first_block[2] = {Eigen::MatrixXd(2, block_steps), Eigen::MatrixXd(2, block_steps)};
-  Eigen::MatrixXd second_block[2] = {Eigen::MatrixXd(2, block_steps), Eigen::MatrixXd(2, block_steps)};
+  // Zero-filled: the pages are touched now, so that the resident memory after the first block does not grow when
+  // the second block first writes them.
+  Eigen::MatrixXd first_block[2] = {Eigen::MatrixXd::Zero(2, block_steps), Eigen::MatrixXd::Zero(2, block_steps)};
+  Eigen::MatrixXd second_block[2] = {Eigen::MatrixXd::Zero(2, block_steps), Eigen::MatrixXd::Zero(2, block_steps)};
   std::vector<long> rss_kib{resident_kib()};
   for (int b = 0; b < o.blocks; ++b) {
     for (int c = 0; c < 2; ++c) results[c].emplace_back();
