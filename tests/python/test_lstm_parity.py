@@ -131,8 +131,7 @@ def test_bfloat16_matches_pytorch_with_rounded_weights(tmp_path, hidden, layers,
     norm = Normalization(
         rng.normal(size=n_in), rng.uniform(0.5, 2.0, n_in), rng.normal(size=nx), rng.uniform(0.5, 2.0, nx)
     )
-    path = export(model, tmp_path / "m.safetensors", norm,
-                  {"feature_set": feature_set, "nx": nx, "window": window})  # fmt: skip
+    path = export(model, tmp_path / "m.safetensors", norm, metadata(feature_set, nx, window))
     lstm = lbmpc.Lstm.load(path, precision="bfloat16")
     assert lstm.precision == "bfloat16" and lbmpc.Lstm.load(path).precision == "bfloat16"  # the default
     assert lstm.weight_bytes < lbmpc.Lstm.load(path, precision="float32").weight_bytes

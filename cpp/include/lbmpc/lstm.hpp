@@ -2,6 +2,7 @@
 // The residual LSTM exported by lbmpc.learning.export (PyTorch nn.LSTM + Linear head): a constant, shareable model
 // (LstmModel: metadata, normalization, weights in the kernels' layout and precision), a per-user workspace
 // (LstmWorkspace: buffers, optional worker threads) and Lstm, one of each (the Python lbmpc.Lstm).
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <cstdint>
 #include <memory>

@@ -14,6 +14,7 @@
 //
 // Precision. float32, or bfloat16 (the top 16 bits of the float, rounded to nearest even at load): half the bytes,
 // converted to float32 in registers (two integer unpacks per 2P weights), products and sums in float32.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <cstdint>
 #include <cstring>

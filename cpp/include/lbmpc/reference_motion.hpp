@@ -2,6 +2,7 @@
 // The reference motion of a prediction model along a tip path, computed offline: a trajectory (x_k, u_k) of
 // x_{k+1} = f_nom(x_k, u_k) + r_k (r_k the learned residual along the trajectory, or 0) whose tip follows the path
 // within the input bounds. The MPC tracks the path with it as its state and increment reference.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <memory>
 

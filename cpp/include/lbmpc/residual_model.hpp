@@ -2,6 +2,7 @@
 // The contract between a learned one-step residual model and its users (the controller, the reference planner, the
 // training code in Python): the feature layout of a model's input rows, defined here once (Python reads it through
 // lbmpc._core.FeatureLayout), and the ResidualModel interface.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 #include <array>
 #include <string>

@@ -1,6 +1,7 @@
 #pragma once
 // Classical fourth-order Runge-Kutta for xdot = f(x, u) with u held over the step, and the exact Jacobians of
 // the discrete map (chain rule through the four stages). Fixed-size Eigen types: everything lives on the stack.
+#include "lbmpc/eigen_abi.hpp"
 #include <Eigen/Core>
 
 namespace lbmpc {
