@@ -20,8 +20,8 @@ import numpy as np
 from tqdm import tqdm
 
 import lbmpc
-from lbmpc.feasible_reference import feasible_reference
 from lbmpc.config import Config
+from lbmpc.feasible_reference import feasible_reference
 from lbmpc.learning import fit
 from lbmpc.plant import ActualPlant
 from lbmpc.reference import circle_reference, horizon_window
@@ -66,8 +66,13 @@ def main() -> None:
     feasible = feasible_reference(nominal, reference)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
-        config = Config().with_values({"model": {"hidden": args.hidden, "layers": 1, "dropout": 0.0},
-                                       "training": {"epochs": args.epochs}, "data": {"duration": args.duration}})
+        config = Config().with_values(
+            {
+                "model": {"hidden": args.hidden, "layers": 1, "dropout": 0.0},
+                "training": {"epochs": args.epochs},
+                "data": {"duration": args.duration},
+            }
+        )
         lstm = lbmpc.Lstm.load(fit(config, out, progress=False).model_path)
     settings = lbmpc.MpcSettings()
     results = {
