@@ -207,10 +207,15 @@ TEST(NoAllocation, EveryOptionOnDoesNotAllocate) {
 TEST(NoAllocation, StepWithTheResidualLstmDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   for (const char* features : {"paper", "state"}) {
-    const lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 32), 3);
-    lbmpc::MpcSettings settings;
-    lbmpc::Controller controller(arm, settings, lstm);
-    run_closed_loop_without_allocation(controller, 60);
+    // float32 on the controller's thread, and bfloat16 with a pinned worker (lstm_threads = 2).
+    for (const int threads : {1, 2}) {
+      const auto precision = threads == 1 ? lbmpc::LstmPrecision::float32 : lbmpc::LstmPrecision::bfloat16;
+      const lbmpc::Lstm lstm = lbmpc::Lstm::random(arm_lstm_metadata(arm, features, 32), 3, 1.0, precision);
+      lbmpc::MpcSettings settings;
+      settings.lstm_threads = threads;
+      lbmpc::Controller controller(arm, settings, lstm);
+      run_closed_loop_without_allocation(controller, 60);
+    }
   }
   // Models too large for the cache: their windows run as a wavefront (outputs scaled down to keep the loop on
   // track), for the "state" features interleaved with the linearization.
