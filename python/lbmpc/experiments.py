@@ -112,7 +112,7 @@ def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progr
         trackers = {
             "lbmpc": model.tracker(used, settings, config, nominal_motion=mpc.motion),
             "mpc": mpc,
-            "oracle": PathTracker(actual, used, settings, reference=kind),
+            "oracle": PathTracker(actual, used, settings, reference=kind, alternative_start=_inputs(mpc.motion)),
         }
         feedback = FeedbackController(nominal, mpc.targets, config.feedback_settings(), mpc.motion)
         policies = {
@@ -131,6 +131,11 @@ def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progr
                 policy, plant, path, progress=progress, label=label, steps=min(steps, len(path) - 1)
             )
     return {"model": model, "runs": runs, "references": references}
+
+
+def _inputs(motion):
+    """The inputs of a reference motion (None for the rigid reference)."""
+    return None if motion is None else motion.inputs
 
 
 def gap_closed(rmse_lbmpc: float, rmse_mpc: float, rmse_oracle: float) -> float | None:

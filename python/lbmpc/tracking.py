@@ -17,6 +17,8 @@ plant; ``reference="rigid"`` keeps that behaviour for comparisons.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from lbmpc._core import Controller, FlexibleArm, MpcSettings
@@ -42,6 +44,11 @@ class PathTracker:
         motion: a reference motion computed before (``FeasibleReference`` of the same path with its rest, e.g.
             ``other_tracker.motion``) to use instead of the model's own: to give several controllers one reference.
         x0, u_prev: the state (nx) and previous input (2) the motion starts from (default: rest, zero).
+        alternative_start: inputs (n - 1 or n, 2) [N m] of another motion along the same path with its rest, e.g.
+            the nominal arm's ``motion.inputs``. The reference motion is a local optimum of its start; when the one
+            from the default start (the closed loop of the rigid-reference MPC) has inputs at their bounds, a
+            second solve starts from these inputs and the lower cost wins. (The 40 % plant of seed 2 on the
+            default circle: 54 mm from the path from the default start, 0.40 mm from the nominal arm's inputs.)
     The tracker runs ``steps = n - 1`` samples; ``motion`` is the ``FeasibleReference`` (None for "rigid"), whose
     ``max_tip_error`` says how closely the model can follow the path within the bounds.
     """
@@ -57,6 +64,7 @@ class PathTracker:
         motion: FeasibleReference | None = None,
         x0: np.ndarray | None = None,
         u_prev: np.ndarray | None = None,
+        alternative_start: np.ndarray | None = None,
     ) -> None:
         if not isinstance(arm, FlexibleArm):
             raise ValueError(f"arm: expected an lbmpc.FlexibleArm, got {type(arm).__name__}")
@@ -80,14 +88,33 @@ class PathTracker:
                 f"'model', got {len(motion.states)} samples with reference {reference!r}"
             )
         if reference == "model" and motion is None:
-            s = self.settings
-            extra = {} if residual is None else {"residual": residual}
-            self.motion = feasible_reference(
-                arm, self.targets, s.dt, substeps=s.substeps, x0=self.x0, u_prev=self.u_prev, u_max=s.u_max,
-                du_max=s.du_max, **extra,
-            )  # fmt: skip
+            self.motion = self._reference_motion(alternative_start)
         self.controller = Controller(nominal=arm, settings=self.settings, residual=residual)
         self.k = 0
+
+    def _reference_motion(self, alternative_start: np.ndarray | None) -> FeasibleReference:
+        """The model's motion from the default start, or from alternative_start if that one binds and costs less;
+        the warnings of the motion returned only."""
+        s = self.settings
+        extra = {} if self.residual is None else {"residual": self.residual}
+
+        def solve(initial_inputs):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                motion = feasible_reference(
+                    self.arm, self.targets, s.dt, substeps=s.substeps, x0=self.x0, u_prev=self.u_prev, u_max=s.u_max,
+                    du_max=s.du_max, initial_inputs=initial_inputs, **extra,
+                )  # fmt: skip
+            return motion, caught
+
+        motion, caught = solve(None)
+        if alternative_start is not None and motion.bound_active_samples > 0:
+            other, other_caught = solve(np.asarray(alternative_start, dtype=float))
+            if other.cost < motion.cost:
+                motion, caught = other, other_caught
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return motion
 
     def reset(self, x0: np.ndarray | None = None, u_prev: np.ndarray | None = None) -> None:
         """Start a run at sample 0 from x0 (default: the motion's start) with the previous input u_prev."""
