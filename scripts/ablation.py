@@ -4,13 +4,11 @@
     .venv/bin/python scripts/ablation.py --seeds 2 --only paper paper_model_ref ...  # some of them
     .venv/bin/python scripts/ablation.py --trajectories validation ...               # on random validation paths
 
-Every recipe is a config file (configs/paper.toml unless named) with a few keys changed (RECIPES below); each run
-writes its own folder
-OUT/NAME (results.json, report.md, figures). A folder whose results.json has the same config is reused, not run
-again (its git revision stays in the table).
-Then OUT/ablation.json and OUT/ablation.md: per recipe, level and trajectory, the gap closure
-G (mean, spread, range), in how many runs LB-MPC beats nominal MPC, the worst LB-MPC / nominal MPC ratio and the mean
-tip RMSE of LB-MPC, nominal MPC and the oracle.
+Every recipe is a config file (configs/paper.toml unless named) with a few keys changed (RECIPES below); each
+recipe writes its own folder OUT/NAME (results.json, report.md, figures). A folder whose results.json has the same
+config is reused, not run again (its git revision stays in the table). Then OUT/ablation.json and OUT/ablation.md:
+per recipe, level and trajectory, the gap closure G (mean, spread, range), in how many runs LB-MPC beats nominal
+MPC, the worst LB-MPC / nominal MPC ratio and the mean tip RMSE of LB-MPC, nominal MPC and the oracle.
 """
 
 from __future__ import annotations
@@ -95,7 +93,7 @@ def recipe_config(name: str, seeds: int, trajectories: str, levels: list[float] 
     return load(base, overrides)
 
 
-def run_recipe(name: str, config, out: Path) -> dict:
+def run_recipe(name: str, config, out: Path, progress: bool = False) -> dict:
     """The results of `name` in out/name: reused when its results.json has this config."""
     from lbmpc.experiments import reproduce
 
@@ -105,7 +103,7 @@ def run_recipe(name: str, config, out: Path) -> dict:
         results = json.loads(stored.read_text())
         if results["config"] == json.loads(json.dumps(config.as_dict())):
             return results
-    return reproduce(config, folder, progress=False)
+    return reproduce(config, folder, progress=progress)
 
 
 def summarize(name: str, results: dict) -> list[dict]:
@@ -157,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", choices=sorted(RECIPES), default=None, help="these recipes only")
     parser.add_argument("--trajectories", choices=("evaluation", "validation"), default="evaluation")
     parser.add_argument("--out", type=Path, default=REPO / "results" / "ablation")
+    parser.add_argument("--progress", action="store_true", help="progress bars of every run, not only per recipe")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds: expected an integer >= 1, got {args.seeds}")
@@ -165,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name in tqdm(names, desc="recipes", unit="recipe"):
         config = recipe_config(name, args.seeds, args.trajectories, args.levels)
-        rows += summarize(name, run_recipe(name, config, args.out))
+        rows += summarize(name, run_recipe(name, config, args.out, args.progress))
     (args.out / "ablation.json").write_text(json.dumps({"recipes": {n: RECIPES[n][0] for n in names}, "rows": rows},
                                                        indent=2) + "\n")  # fmt: skip
     table = markdown(rows, args.seeds)
