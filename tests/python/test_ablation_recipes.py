@@ -1,0 +1,35 @@
+"""Every recipe of scripts/ablation.py is a valid config, and each changes what its name says."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from lbmpc.config import load
+
+REPO = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("ablation", REPO / "scripts" / "ablation.py")
+ablation = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(ablation)
+
+
+@pytest.mark.parametrize("name", sorted(ablation.RECIPES))
+def test_every_recipe_is_a_valid_config_whose_name_matches_its_keys(name):
+    config = ablation.recipe_config(name, 2, "validation", [0.3])
+    assert (config.experiment.seeds, config.experiment.trajectories, config.experiment.levels) == (
+        2,
+        "validation",
+        (0.3,),
+    )
+    kind = "parametric" if "parametric" in name or name == "recommended" else "linear" if "linear" in name else "lstm"
+    assert config.model.kind == kind
+    source = "closed_loop" if "closed_loop" in name or name == "recommended" else "paper"
+    assert config.data.source == source
+    assert config.experiment.lbmpc_reference == ("model" if "model_ref" in name or name == "recommended" else "nominal")
+
+
+def test_the_paper_recipe_is_configs_paper_toml_and_recommended_is_configs_recommended_toml():
+    paper = ablation.recipe_config("paper", 1, "evaluation", None)
+    assert paper == load(REPO / "configs" / "paper.toml", {"experiment": {"seeds": 1}})
+    recommended = ablation.recipe_config("recommended", 1, "evaluation", None)
+    assert recommended == load(REPO / "configs" / "recommended.toml")
