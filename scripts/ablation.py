@@ -30,6 +30,10 @@ RECOMMENDED = REPO / "configs" / "recommended.toml"
 RECIPES: dict[str, tuple[str, dict]] = {
     "recommended": ("configs/recommended.toml", {"file": RECOMMENDED}),
     "paper": ("the paper: 2 x 512 LSTM on the cosine excitation, nominal reference", {}),
+    "paper_float32": (
+        "the paper's recipe, the LSTM's weights in float32 (default: bfloat16)",
+        {"model": {"precision": "float32"}},
+    ),
     "paper_model_ref": (
         "the paper's LSTM, reference motion of nominal + LSTM",
         {"experiment": {"lbmpc_reference": "model"}},

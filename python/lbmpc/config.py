@@ -200,6 +200,11 @@ class ModelTable(Table):
     dropout: float = key(0.3, interval(0, 1, hi_open=True), "between LSTM layers only (PyTorch semantics)")
     ridge: float = key(1e-6, NON_NEGATIVE, "linear: ridge penalty per sample on the standardized features")
     prior_std: float = key(0.5, POSITIVE, "parametric: prior standard deviation of each log parameter ratio")
+    precision: str = key(
+        "bfloat16",
+        one_of("bfloat16", "float32"),
+        "lstm: weight storage of the C++ LSTM in the controller (lbmpc.Lstm.load)",
+    )
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,13 @@ def _fit(config: Config, trajectories: list, actual_params: ArmParams, out: Path
     dt, substeps, kind = config.data.dt, config.plant.substeps, config.model.kind
     if kind == "lstm":
         fitted = fit_lstm(config, trajectories, actual_params, out, progress)
-        return LearnedModel(kind, nominal, Lstm.load(str(fitted.model_path)), fitted.metrics, fitted.figure_path)
+        return LearnedModel(
+            kind,
+            nominal,
+            Lstm.load(str(fitted.model_path), precision=config.model.precision),
+            fitted.metrics,
+            fitted.figure_path,
+        )
     if kind == "linear":
         residual = fit_linear_residual(trajectories, nominal, dt, ridge=config.model.ridge, substeps=substeps)
         np.savez(out / "linear_residual.npz", weights=residual.weights, mean=residual.mean, scale=residual.scale)
