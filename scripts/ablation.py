@@ -99,13 +99,14 @@ def recipe_config(name: str, seeds: int, trajectories: str, levels: list[float] 
 
 def run_recipe(name: str, config, out: Path, progress: bool = False) -> dict:
     """The results of `name` in out/name: reused when its results.json has this config."""
+    from lbmpc.config import Config
     from lbmpc.experiments import reproduce
 
     folder = out / name
     stored = folder / "results.json"
     if stored.exists():
         results = json.loads(stored.read_text())
-        if results["config"] == json.loads(json.dumps(config.as_dict())):
+        if Config().with_values(results["config"]) == config:  # keys added since then take their defaults
             return results
     return reproduce(config, folder, progress=progress)
 
