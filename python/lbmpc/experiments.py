@@ -221,6 +221,7 @@ def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True)
     from lbmpc import plots
 
     start = time.perf_counter()
+    revision = git_revision()  # of the code that runs, not of a checkout changed meanwhile
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     e = config.experiment
@@ -255,7 +256,7 @@ def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True)
         **{table: _table(runs) for table, runs in per_run.items()},
         "fit": fit_metrics,
         "references": references,
-        "git_revision": git_revision(),
+        "git_revision": revision,
     }
     shown = {t: examples[t] for t in list(examples)[:2]}
     first = next(iter(shown))
