@@ -5,8 +5,8 @@
     .venv/bin/python scripts/ablation.py --trajectories validation ...               # on random validation paths
 
 Every recipe is a config file (configs/paper.toml unless named) with a few keys changed (RECIPES below); each
-recipe writes its own folder OUT/NAME (results.json, report.md, figures). A folder whose results.json has the same
-config is reused, not run again (its git revision stays in the table). Then OUT/ablation.json and OUT/ablation.md:
+recipe writes its own folder OUT/NAME (results.json, report.md, figures). A recipe whose config is that of a
+results.json in OUT is not run again (its git revision stays in the table). Then OUT/ablation.json and OUT/ablation.md:
 per recipe, level and trajectory, the gap closure G (mean, spread, range), in how many runs LB-MPC beats nominal
 MPC, the worst LB-MPC / nominal MPC ratio and the mean tip RMSE of LB-MPC, nominal MPC and the oracle.
 """
@@ -56,7 +56,7 @@ RECIPES: dict[str, tuple[str, dict]] = {
         {"model": {"kind": "linear"}, "data": {"source": "closed_loop"}, "experiment": {"lbmpc_reference": "model"}},
     ),
     "parametric_paper_model_ref": (
-        "fitted arm parameters on the cosine excitation, reference of the fitted arm",
+        "fitted arm parameters on the cosine excitation, reference of the fitted arm (= configs/recommended.toml)",
         {"model": {"kind": "parametric"}, "experiment": {"lbmpc_reference": "model"}},
     ),
     "parametric_closed_loop_nominal_ref": (
@@ -97,18 +97,22 @@ def recipe_config(name: str, seeds: int, trajectories: str, levels: list[float] 
     return load(base, overrides)
 
 
+def same_config(a, b) -> bool:
+    """The same values in every table (as written to results.json)."""
+    return json.dumps(a.as_dict(), sort_keys=True) == json.dumps(b.as_dict(), sort_keys=True)
+
+
 def run_recipe(name: str, config, out: Path, progress: bool = False) -> dict:
-    """The results of `name` in out/name: reused when its results.json has this config."""
+    """The results of `name` in out/name; reused when it, or another recipe's folder in out, has this config."""
     from lbmpc.config import Config
     from lbmpc.experiments import reproduce
 
-    folder = out / name
-    stored = folder / "results.json"
-    if stored.exists():
-        results = json.loads(stored.read_text())
-        if Config().with_values(results["config"]) == config:  # keys added since then take their defaults
-            return results
-    return reproduce(config, folder, progress=progress)
+    for stored in [out / name / "results.json", *sorted(out.glob("*/results.json"))]:
+        if stored.exists():
+            results = json.loads(stored.read_text())
+            if same_config(Config().with_values(results["config"]), config):  # keys added since take their defaults
+                return results
+    return reproduce(config, out / name, progress=progress)
 
 
 def summarize(name: str, results: dict) -> list[dict]:

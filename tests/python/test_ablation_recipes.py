@@ -13,7 +13,7 @@ ablation = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(ablation)
 
 
-@pytest.mark.parametrize("name", sorted(ablation.RECIPES))
+@pytest.mark.parametrize("name", sorted(set(ablation.RECIPES) - {"recommended"}))
 def test_every_recipe_is_a_valid_config_whose_name_matches_its_keys(name):
     config = ablation.recipe_config(name, 2, "validation", [0.3])
     assert (config.experiment.seeds, config.experiment.trajectories, config.experiment.levels) == (
@@ -21,11 +21,11 @@ def test_every_recipe_is_a_valid_config_whose_name_matches_its_keys(name):
         "validation",
         (0.3,),
     )
-    kind = "parametric" if "parametric" in name or name == "recommended" else "linear" if "linear" in name else "lstm"
+    kind = "parametric" if "parametric" in name else "linear" if "linear" in name else "lstm"
     assert config.model.kind == kind
-    source = "closed_loop" if "closed_loop" in name or name == "recommended" else "paper"
+    source = "closed_loop" if "closed_loop" in name else "paper"
     assert config.data.source == source
-    assert config.experiment.lbmpc_reference == ("model" if "model_ref" in name or name == "recommended" else "nominal")
+    assert config.experiment.lbmpc_reference == ("model" if "model_ref" in name else "nominal")
 
 
 def test_the_paper_recipe_is_configs_paper_toml_and_recommended_is_configs_recommended_toml():
@@ -33,3 +33,7 @@ def test_the_paper_recipe_is_configs_paper_toml_and_recommended_is_configs_recom
     assert paper == load(REPO / "configs" / "paper.toml", {"experiment": {"seeds": 1}})
     recommended = ablation.recipe_config("recommended", 1, "evaluation", None)
     assert recommended == load(REPO / "configs" / "recommended.toml")
+    # the recipe chosen on the validation paths: the fitted arm, the paper's data, the fitted arm's reference
+    assert ablation.same_config(
+        recommended, ablation.recipe_config("parametric_paper_model_ref", 1, "evaluation", None)
+    )

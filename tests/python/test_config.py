@@ -62,7 +62,10 @@ def test_overrides_apply_on_top_of_the_file(tmp_path):
         ("[mpc\nhorizon = 3", "invalid TOML"),
         ("[nonsense]\nx = 1", "[nonsense]: unknown table (expected one of plant, data, model"),
         ("plant = 3", "[plant]: expected a table of keys"),
-        ("[model]\nwidth = 3", "[model] width: unknown key (expected one of dropout, hidden, kind, layers, precision, prior_"),
+        (
+            "[model]\nwidth = 3",
+            "[model] width: unknown key (expected one of dropout, hidden, kind, layers, precision, prior_",
+        ),
         ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric, got 'gp'"),
         ('[data]\nsource = "sim"', "[data] source: expected paper or closed_loop, got 'sim'"),
         ("[data]\nrounds = -1", "[data] rounds: expected 0..100, got -1"),
