@@ -32,7 +32,7 @@ def main() -> int:
     nominal = lbmpc.FlexibleArm(lbmpc.ArmParams())
     plant = lbmpc.FlexibleArm(lbmpc.ArmParams().perturbed(trace["plant_level"], trace["plant_seed"]))
     settings = lbmpc.MpcSettings()
-    controller = lbmpc.Controller(nominal=nominal, settings=settings, lstm=lbmpc.Lstm.load(args.model))
+    controller = lbmpc.Controller(nominal=nominal, settings=settings, residual=lbmpc.Lstm.load(args.model))
 
     x = np.zeros(nominal.nx)
     controller.reset(x, np.zeros(2))
