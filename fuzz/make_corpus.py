@@ -28,7 +28,13 @@ def tiny_model(path: Path, feature_set: str, layers: int, seed: int) -> bytes:
     n_in = NX + 2 if feature_set == "paper" else 2 * NX + 2
     model = ResidualLSTM(n_in, NX, hidden=8, layers=layers, dropout=0.0)
     norm = Normalization(rng.normal(size=n_in), rng.uniform(0.5, 2, n_in), rng.normal(size=NX), rng.uniform(0.5, 2, NX))
-    metadata = {"feature_set": feature_set, "nx": NX, "nominal_fingerprint": lbmpc.ArmParams().fingerprint()}
+    metadata = {
+        "feature_set": feature_set,
+        "nx": NX,
+        "window": 5,
+        "dt": 0.01,
+        "nominal_fingerprint": lbmpc.ArmParams().fingerprint(),
+    }
     export(model, path, norm, metadata)
     return path.read_bytes()
 
