@@ -49,7 +49,8 @@ void futex_wake_all(std::atomic<std::uint32_t>& word) {
 #endif
 }
 
-// The CPUs the workers get: those of the process's affinity set other than the caller's, round robin.
+// The CPUs the workers get: those of the caller's affinity set other than the caller's own, round robin (the other
+// online CPUs when the caller is pinned to one).
 std::vector<int> cpus_for_workers(int workers) {
   std::vector<int> cpus(static_cast<std::size_t>(workers), -1);
 #if defined(__linux__)
@@ -60,6 +61,14 @@ std::vector<int> cpus_for_workers(int workers) {
   std::vector<int> others;
   for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu) {
     if (CPU_ISSET(cpu, &allowed) && cpu != caller) others.push_back(cpu);
+  }
+  if (others.empty()) {
+    // The caller pinned itself (as a real-time loop does) and its mask is all the workers would inherit: take the
+    // other online CPUs instead, so that a worker never shares the caller's core.
+    const long online = sysconf(_SC_NPROCESSORS_ONLN);
+    for (int cpu = 0; cpu < online && cpu < CPU_SETSIZE; ++cpu) {
+      if (cpu != caller) others.push_back(cpu);
+    }
   }
   if (others.empty()) return cpus;
   for (int w = 0; w < workers; ++w) cpus[static_cast<std::size_t>(w)] = others[static_cast<std::size_t>(w) % others.size()];
