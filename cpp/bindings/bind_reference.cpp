@@ -13,14 +13,6 @@ namespace lbmpc::bindings {
 
 namespace {
 
-/// A per-joint pair from a number (both joints) or a length-2 array.
-Eigen::Vector2d joint_pair(const py::handle& value, const char* name) {
-  if (py::isinstance<py::float_>(value) || py::isinstance<py::int_>(value)) {
-    return Eigen::Vector2d::Constant(value.cast<double>());
-  }
-  return to_vector(value, name, 2);
-}
-
 /// The planner and whether its residual model calls back into Python (then solve keeps the GIL).
 struct PythonPlanner {
   ReferenceMotionPlanner planner;

@@ -64,6 +64,14 @@ inline Eigen::VectorXd to_vector(const py::handle& obj, const char* name, Eigen:
   return Eigen::Map<const Eigen::VectorXd>(a.data(), a.shape(0));
 }
 
+/// A per-joint pair from a number (both joints) or a length-2 array.
+inline Eigen::Vector2d joint_pair(const py::handle& value, const char* name) {
+  if (py::isinstance<py::float_>(value) || py::isinstance<py::int_>(value)) {
+    return Eigen::Vector2d::Constant(value.cast<double>());
+  }
+  return to_vector(value, name, 2);
+}
+
 /// A (rows, cols) matrix (a negative size means any), finite.
 inline Eigen::MatrixXd to_matrix(const py::handle& obj, const char* name, Eigen::Index rows, Eigen::Index cols) {
   DoubleArray a = to_double_array(obj, name);

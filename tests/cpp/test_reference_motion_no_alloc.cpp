@@ -13,44 +13,7 @@
 #include "lbmpc/lstm.hpp"
 #include "lbmpc/reference_motion.hpp"
 
-namespace {
-std::atomic<long> eigen_assertion_failures{0};
-std::atomic<long> heap_allocations{0};
-std::atomic<bool> counting{false};
-}  // namespace
-
-void lbmpc_eigen_assertion_failed(const char* /*condition*/) { ++eigen_assertion_failures; }
-
-extern "C" {
-void* __libc_malloc(std::size_t size);
-void* __libc_calloc(std::size_t count, std::size_t size);
-void* __libc_realloc(void* pointer, std::size_t size);
-void* __libc_memalign(std::size_t alignment, std::size_t size);
-void __libc_free(void* pointer);
-
-void* malloc(std::size_t size) {
-  if (counting) ++heap_allocations;
-  return __libc_malloc(size);
-}
-void* calloc(std::size_t count, std::size_t size) {
-  if (counting) ++heap_allocations;
-  return __libc_calloc(count, size);
-}
-void* realloc(void* pointer, std::size_t size) {
-  if (counting) ++heap_allocations;
-  return __libc_realloc(pointer, size);
-}
-void* aligned_alloc(std::size_t alignment, std::size_t size) {
-  if (counting) ++heap_allocations;
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** pointer, std::size_t alignment, std::size_t size) {
-  if (counting) ++heap_allocations;
-  *pointer = __libc_memalign(alignment, size);
-  return *pointer ? 0 : 12;  // ENOMEM
-}
-void free(void* pointer) { __libc_free(pointer); }
-}
+#include "allocation_detectors.hpp"
 
 namespace {
 
