@@ -2,6 +2,6 @@
 
 from lbmpc._core import *  # noqa: F403  (re-export of the compiled core)
 from lbmpc._core import __doc__ as _core_doc  # noqa: F401
-from lbmpc.tracking import PathTracker  # noqa: F401  (the one obvious way to track a path)
+from lbmpc.tracking import PathTracker, ReferenceFallbackWarning  # noqa: F401  (the one obvious way to track a path)
 
 __version__ = "0.1.0"

@@ -74,10 +74,13 @@ def trajectories(config: Config, seed: int, L1: float, L2: float) -> dict[str, n
     return {f"validation_{i}": path for i, path in enumerate(paths)}
 
 
-def _reference_quality(motion) -> dict | None:
+def _reference_quality(tracker) -> dict | None:
+    """How the motion a tracker tracks follows its path, and whether it is the fallback (PathTracker)."""
+    motion = tracker.motion
     if motion is None:
         return None
     return {
+        "fallback_used": bool(tracker.fallback_used),
         "tip_rmse": float(motion.tip_rmse),
         "max_tip_error": float(getattr(motion, "max_tip_error", np.nan)),
         "bound_active_samples": int(getattr(motion, "bound_active_samples", 0)),
@@ -121,7 +124,7 @@ def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progr
             "feedback": FeedbackPolicy(feedback),
             "oracle": TrackerPolicy(trackers["oracle"]),
         }
-        references[name] = {c: _reference_quality(t.motion) for c, t in trackers.items()}
+        references[name] = {c: _reference_quality(t) for c, t in trackers.items()}
         runs[name] = {}
         for controller, policy in policies.items():
             plant = ActualPlant(actual.params, dt=dt, noise_variance=e.noise_variance, seed=seed + e.noise_seed_offset,
@@ -308,6 +311,20 @@ def report_markdown(results: dict) -> str:
         "oracle, 0 no better than nominal MPC, < 0 worse.",
         "",
     ]
+    motions = [
+        run["lbmpc"]
+        for per_seed in results.get("references", {}).values()
+        for entry in per_seed
+        for run in entry.values()
+        if isinstance(run, dict) and run.get("lbmpc")
+    ]
+    if e["lbmpc_reference"] == "model" and motions:
+        fallbacks = sum(motion.get("fallback_used", False) for motion in motions)
+        lines += [
+            f"LB-MPC tracked the nominal arm's motion instead of its own model's (PathTracker's fallback: the model's "
+            f"motion more than 1 mm RMSE farther from the path) in {fallbacks} of {len(motions)} runs.",
+            "",
+        ]
     for key, title in TABLE_TITLES.items():
         if key not in results:
             continue

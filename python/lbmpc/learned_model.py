@@ -43,7 +43,8 @@ class LearnedModel:
 
     def tracker(self, path: np.ndarray, settings, config: Config, nominal_motion=None):
         """The LB-MPC of ``path``: a ``PathTracker`` of this model, with the reference motion of [experiment]
-        lbmpc_reference ("model": this model's own, with ``nominal_motion``'s inputs as the alternative start;
+        lbmpc_reference ("model": this model's own, with ``nominal_motion``'s inputs as the alternative start and
+        ``nominal_motion`` as the fallback when the model's follows the path more than 1 mm (RMSE) worse;
         "nominal": ``nominal_motion``, computed if not given)."""
         from lbmpc.tracking import PathTracker
 
@@ -54,8 +55,12 @@ class LearnedModel:
                 nominal = FlexibleArm(ArmParams(n_modes=config.plant.n_modes))
                 nominal_motion = PathTracker(nominal, path, settings).motion
             return PathTracker(self.arm, path, settings, residual=self.residual, motion=nominal_motion)
-        start = None if nominal_motion is None else nominal_motion.inputs
-        return PathTracker(self.arm, path, settings, residual=self.residual, alternative_start=start)
+        if nominal_motion is None:
+            return PathTracker(self.arm, path, settings, residual=self.residual)
+        return PathTracker(
+            self.arm, path, settings, residual=self.residual, alternative_start=nominal_motion.inputs,
+            fallback_motion=nominal_motion,
+        )  # fmt: skip
 
 
 def _fit(config: Config, trajectories: list, actual_params: ArmParams, out: Path, progress: bool) -> LearnedModel:

@@ -10,6 +10,11 @@ the same model, and then at every sample gives the controller its tip targets an
     for k in range(tracker.steps):
         x = plant.step(x, tracker.step(x))
 
+With a residual model the model's own motion can be much worse than the nominal arm's: a learned model run along
+the whole path can drift where the planner cannot make its tip follow the path (a trained 2 x 64 "state" LSTM on the
+default circle: 75 mm RMSE from the path, against 0.03 mm for the nominal arm). PathTracker then tracks the nominal
+arm's motion instead and says so (``ReferenceFallbackWarning``, ``fallback_used``): see ``fallback_motion``.
+
 ``Controller.step(x, tip_targets)`` alone (no motion) uses the rigid inverse kinematics of the targets as state
 reference, which is not a motion of this arm and tracks the default circle with about 56 mm RMSE even on the exact
 plant; ``reference="rigid"`` keeps that behaviour for comparisons.
@@ -25,11 +30,26 @@ from lbmpc._core import Controller, FlexibleArm, MpcSettings
 from lbmpc.feasible_reference import FeasibleReference, feasible_reference
 from lbmpc.reference import horizon_window
 
-__all__ = ["REST_AFTER_PATH", "PathTracker"]
+__all__ = ["REST_AFTER_PATH", "PathTracker", "ReferenceFallbackWarning"]
 
 # Seconds of the path's last point added after its end for the reference motion, so that the motion's own end (brought
 # to rest) does not shape the part a run uses, and the horizon past the last sample has targets.
 REST_AFTER_PATH = 2.0
+
+
+class ReferenceFallbackWarning(UserWarning):
+    """The model's own reference motion follows the path worse than the fallback motion: the fallback is tracked."""
+
+
+def _warn_fallback(own: FeasibleReference, fallback: FeasibleReference, tolerance: float) -> None:
+    warnings.warn(
+        f"residual: the reference motion of the prediction model (arm + residual) follows the path with a tip RMSE of "
+        f"{1e3 * own.tip_rmse:.3g} mm (max {1e3 * own.max_tip_error:.3g} mm, planner converged: {own.converged}), "
+        f"more than {1e3 * tolerance:.3g} mm above the fallback motion's {1e3 * fallback.tip_rmse:.3g} mm: tracking "
+        "the fallback motion instead",
+        ReferenceFallbackWarning,
+        stacklevel=3,
+    )
 
 
 class PathTracker:
@@ -49,8 +69,15 @@ class PathTracker:
             from the default start (the closed loop of the rigid-reference MPC) has inputs at their bounds, a
             second solve starts from these inputs and the lower cost wins. (The 40 % plant of seed 2 on the
             default circle: 54 mm from the path from the default start, 0.40 mm from the nominal arm's inputs.)
-    The tracker runs ``steps = n - 1`` samples; ``motion`` is the ``FeasibleReference`` (None for "rigid"), whose
-    ``max_tip_error`` says how closely the model can follow the path within the bounds.
+        fallback_motion: with a residual model (and reference "model", no ``motion``), the motion tracked instead
+            of the model's own when the model's follows the path worse, its tip RMSE more than
+            ``fallback_tolerance`` above the fallback's: "nominal" (default) the motion of ``arm`` alone, computed
+            here (one more planner solve, about 1 s for the 20 s circle); a ``FeasibleReference`` of the same path
+            with its rest (e.g. the ``motion`` of a nominal tracker); None: never. A ``ReferenceFallbackWarning``
+            names both RMSEs when it is used, and ``fallback_used`` records it.
+        fallback_tolerance: [m], >= 0 (default 1 mm: five times the oracle's tracking RMSE on the paper's plants).
+    The tracker runs ``steps = n - 1`` samples; ``motion`` is the ``FeasibleReference`` tracked (None for "rigid"),
+    whose ``max_tip_error`` says how closely it follows the path within the bounds.
     """
 
     def __init__(
@@ -65,6 +92,8 @@ class PathTracker:
         x0: np.ndarray | None = None,
         u_prev: np.ndarray | None = None,
         alternative_start: np.ndarray | None = None,
+        fallback_motion: FeasibleReference | str | None = "nominal",
+        fallback_tolerance: float = 1e-3,
     ) -> None:
         if not isinstance(arm, FlexibleArm):
             raise ValueError(f"arm: expected an lbmpc.FlexibleArm, got {type(arm).__name__}")
@@ -87,34 +116,54 @@ class PathTracker:
                 f"motion: expected a motion of {len(self.targets)} samples (the path and its rest) with reference "
                 f"'model', got {len(motion.states)} samples with reference {reference!r}"
             )
+        if isinstance(fallback_motion, str) and fallback_motion != "nominal":
+            raise ValueError(
+                f"fallback_motion: expected 'nominal', a FeasibleReference or None, got {fallback_motion!r}"
+            )
+        if isinstance(fallback_motion, FeasibleReference) and len(fallback_motion.states) != len(self.targets):
+            raise ValueError(
+                f"fallback_motion: expected a motion of {len(self.targets)} samples (the path and its rest), got "
+                f"{len(fallback_motion.states)}"
+            )
+        if not (np.isfinite(fallback_tolerance) and fallback_tolerance >= 0.0):
+            raise ValueError(f"fallback_tolerance: expected a finite value >= 0 [m], got {fallback_tolerance}")
+        self.fallback_used = False
         if reference == "model" and motion is None:
-            self.motion = self._reference_motion(alternative_start)
+            self.motion, caught = self._reference_motion(alternative_start)
+            if residual is not None and fallback_motion is not None:
+                fallback, fallback_caught = (
+                    self._solve(None, None) if isinstance(fallback_motion, str) else (fallback_motion, [])
+                )
+                if self.motion.tip_rmse > fallback.tip_rmse + fallback_tolerance:
+                    _warn_fallback(self.motion, fallback, fallback_tolerance)
+                    self.motion, caught, self.fallback_used = fallback, fallback_caught, True
+            for w in caught:  # the warnings of the motion tracked only
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         self.controller = Controller(nominal=arm, settings=self.settings, residual=residual)
         self.k = 0
 
-    def _reference_motion(self, alternative_start: np.ndarray | None) -> FeasibleReference:
-        """The model's motion from the default start, or from alternative_start if that one binds and costs less;
-        the warnings of the motion returned only."""
+    def _solve(self, initial_inputs, residual):
+        """The motion of arm (+ residual) along the targets from initial_inputs (None: the default start), and the
+        warnings the solve gave (not yet shown)."""
         s = self.settings
-        extra = {} if self.residual is None else {"residual": self.residual}
+        extra = {} if residual is None else {"residual": residual}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            motion = feasible_reference(
+                self.arm, self.targets, s.dt, substeps=s.substeps, x0=self.x0, u_prev=self.u_prev, u_max=s.u_max,
+                du_max=s.du_max, initial_inputs=initial_inputs, **extra,
+            )  # fmt: skip
+        return motion, caught
 
-        def solve(initial_inputs):
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                motion = feasible_reference(
-                    self.arm, self.targets, s.dt, substeps=s.substeps, x0=self.x0, u_prev=self.u_prev, u_max=s.u_max,
-                    du_max=s.du_max, initial_inputs=initial_inputs, **extra,
-                )  # fmt: skip
-            return motion, caught
-
-        motion, caught = solve(None)
+    def _reference_motion(self, alternative_start: np.ndarray | None) -> tuple[FeasibleReference, list]:
+        """The model's motion from the default start, or from alternative_start if that one binds and costs less,
+        and the warnings of the motion returned."""
+        motion, caught = self._solve(None, self.residual)
         if alternative_start is not None and motion.bound_active_samples > 0:
-            other, other_caught = solve(np.asarray(alternative_start, dtype=float))
+            other, other_caught = self._solve(np.asarray(alternative_start, dtype=float), self.residual)
             if other.cost < motion.cost:
                 motion, caught = other, other_caught
-        for w in caught:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        return motion
+        return motion, caught
 
     def reset(self, x0: np.ndarray | None = None, u_prev: np.ndarray | None = None) -> None:
         """Start a run at sample 0 from x0 (default: the motion's start) with the previous input u_prev."""

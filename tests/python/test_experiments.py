@@ -1,12 +1,14 @@
 """lbmpc reproduce: the paper's Sec. IV pipeline, its outputs, its reproducibility and its CLI errors."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 
 from lbmpc.cli import main as cli_main
 from lbmpc.experiments import CONTROLLERS, load_config, reproduce, strip_timings
+from lbmpc.tracking import ReferenceFallbackWarning
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CONTROLLER_FIELDS = {
@@ -104,3 +106,19 @@ def test_gap_closure_is_one_for_the_oracle_and_zero_for_nominal_mpc():
     assert gap_closed(4.0e-3, 4.0e-3, 0.2e-3) == 0.0
     assert gap_closed(5.9e-3, 4.0e-3, 0.2e-3) == pytest.approx(-0.5)
     assert gap_closed(1e-3, 1e-3, 1e-3 - 1e-7) is None
+
+
+def test_with_its_own_reference_lbmpc_records_and_reports_the_reference_fallback(tmp_path):
+    config = tiny_config().with_values({"experiment": {"lbmpc_reference": "model"}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReferenceFallbackWarning)  # the tiny LSTM's own motion: 6 mm from the circle
+        results = reproduce(config, tmp_path / "r", progress=False)
+    motions = [entry[path]["lbmpc"] for entry in results["references"]["0.2"] for path in ("default", "heldout")]
+    assert all(isinstance(motion["fallback_used"], bool) for motion in motions)
+    fallbacks = sum(motion["fallback_used"] for motion in motions)
+    assert fallbacks >= 1
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert (
+        f"instead of its own model's (PathTracker's fallback: the model's motion more than 1 mm RMSE farther from "
+        f"the path) in {fallbacks} of {len(motions)} runs" in report.replace("\n", " ")
+    )
