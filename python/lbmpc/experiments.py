@@ -296,6 +296,8 @@ def _number(value: float | None) -> str:
 
 def report_markdown(results: dict) -> str:
     """The results tables (with the gap closure), the figures, the config and seeds, the wall time, the revision."""
+    from lbmpc.tracking import FALLBACK_TOLERANCE
+
     e, m = results["config"]["experiment"], results["config"]["model"]
     lines = [
         "# lbmpc reproduce: report",
@@ -322,7 +324,8 @@ def report_markdown(results: dict) -> str:
         fallbacks = sum(motion.get("fallback_used", False) for motion in motions)
         lines += [
             f"LB-MPC tracked the nominal arm's motion instead of its own model's (PathTracker's fallback: the model's "
-            f"motion more than 1 mm RMSE farther from the path) in {fallbacks} of {len(motions)} runs.",
+            f"motion more than {1e3 * FALLBACK_TOLERANCE:g} mm RMSE farther from the path) in {fallbacks} of "
+            f"{len(motions)} runs.",
             "",
         ]
     for key, title in TABLE_TITLES.items():

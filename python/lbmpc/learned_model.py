@@ -44,7 +44,7 @@ class LearnedModel:
     def tracker(self, path: np.ndarray, settings, config: Config, nominal_motion=None):
         """The LB-MPC of ``path``: a ``PathTracker`` of this model, with the reference motion of [experiment]
         lbmpc_reference ("model": this model's own, with ``nominal_motion``'s inputs as the alternative start and
-        ``nominal_motion`` as the fallback when the model's follows the path more than 1 mm (RMSE) worse;
+        ``nominal_motion`` as the fallback when the model's follows the path more than 10 mm (RMSE) worse;
         "nominal": ``nominal_motion``, computed if not given)."""
         from lbmpc.tracking import PathTracker
 

@@ -30,11 +30,17 @@ from lbmpc._core import Controller, FlexibleArm, MpcSettings
 from lbmpc.feasible_reference import FeasibleReference, feasible_reference
 from lbmpc.reference import horizon_window
 
-__all__ = ["REST_AFTER_PATH", "PathTracker", "ReferenceFallbackWarning"]
+__all__ = ["FALLBACK_TOLERANCE", "REST_AFTER_PATH", "PathTracker", "ReferenceFallbackWarning"]
 
 # Seconds of the path's last point added after its end for the reference motion, so that the motion's own end (brought
 # to rest) does not shape the part a run uses, and the horizon past the last sample has targets.
 REST_AFTER_PATH = 2.0
+
+# PathTracker's default fallback_tolerance [m]: a reference motion more than 10 mm (RMSE) farther from the path than
+# the nominal arm's is no use for tracking it; closer than that, the model's own motion can be right where the nominal
+# arm's is not (a heavier plant that needs its input bounds: the linear residual's motion on the 40 % plant of seed 2
+# is 1.1 mm from the circle, and LB-MPC tracks with 8.7 mm with it, 51 mm with the nominal arm's motion).
+FALLBACK_TOLERANCE = 1e-2
 
 
 class ReferenceFallbackWarning(UserWarning):
@@ -75,7 +81,7 @@ class PathTracker:
             here (one more planner solve, about 1 s for the 20 s circle); a ``FeasibleReference`` of the same path
             with its rest (e.g. the ``motion`` of a nominal tracker); None: never. A ``ReferenceFallbackWarning``
             names both RMSEs when it is used, and ``fallback_used`` records it.
-        fallback_tolerance: [m], >= 0 (default 1 mm: five times the oracle's tracking RMSE on the paper's plants).
+        fallback_tolerance: [m], >= 0 (default ``FALLBACK_TOLERANCE``, 10 mm).
     The tracker runs ``steps = n - 1`` samples; ``motion`` is the ``FeasibleReference`` tracked (None for "rigid"),
     whose ``max_tip_error`` says how closely it follows the path within the bounds.
     """
@@ -93,7 +99,7 @@ class PathTracker:
         u_prev: np.ndarray | None = None,
         alternative_start: np.ndarray | None = None,
         fallback_motion: FeasibleReference | str | None = "nominal",
-        fallback_tolerance: float = 1e-3,
+        fallback_tolerance: float = FALLBACK_TOLERANCE,
     ) -> None:
         if not isinstance(arm, FlexibleArm):
             raise ValueError(f"arm: expected an lbmpc.FlexibleArm, got {type(arm).__name__}")

@@ -76,17 +76,17 @@ class ConstantResidual:
 
 
 def test_the_nominal_motion_is_tracked_when_the_models_own_follows_the_path_worse():
-    # A model whose drift of 2e-4 rad/s per sample (0.02 rad/s^2) on joint 1 the input bounds cannot fully cancel:
-    # its own motion along the first 4 s of the circle ends up about 4 mm from the path (RMSE), the nominal arm's 0.36.
+    # A model whose drift of 4e-4 rad/s per sample (0.04 rad/s^2) on joint 1 the input bounds cannot fully cancel:
+    # its own motion along the first 4 s of the circle ends up 27 mm from the path (RMSE), the nominal arm's 0.36 mm.
     nominal = lbmpc.FlexibleArm(lbmpc.ArmParams())
     path = circle_reference()[:401]
-    residual = ConstantResidual(nominal, 2e-4)
+    residual = ConstantResidual(nominal, 4e-4)
     mpc = lbmpc.PathTracker(nominal, path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ReferenceBoundWarning)
         own = lbmpc.PathTracker(nominal, path, residual=residual, fallback_motion=None)
         tolerant = lbmpc.PathTracker(nominal, path, residual=residual, fallback_tolerance=1.0)
-    assert own.motion.tip_rmse > mpc.motion.tip_rmse + 1e-3 and not own.fallback_used
+    assert own.motion.tip_rmse > mpc.motion.tip_rmse + lbmpc.tracking.FALLBACK_TOLERANCE and not own.fallback_used
     assert not tolerant.fallback_used and tolerant.motion.cost == own.motion.cost  # within 1 m: kept
     with pytest.warns(ReferenceFallbackWarning, match=r"tip RMSE of [\d.]+ mm .* tracking the fallback motion instead"):
         computed = lbmpc.PathTracker(nominal, path, residual=residual)  # fallback "nominal": computed here
