@@ -122,10 +122,13 @@ class PathTracker:
                 f"motion: expected a motion of {len(self.targets)} samples (the path and its rest) with reference "
                 f"'model', got {len(motion.states)} samples with reference {reference!r}"
             )
-        if isinstance(fallback_motion, str) and fallback_motion != "nominal":
-            raise ValueError(
-                f"fallback_motion: expected 'nominal', a FeasibleReference or None, got {fallback_motion!r}"
-            )
+        if not (
+            fallback_motion is None
+            or isinstance(fallback_motion, FeasibleReference)
+            or (isinstance(fallback_motion, str) and fallback_motion == "nominal")
+        ):
+            shown = repr(fallback_motion) if isinstance(fallback_motion, str) else f"a {type(fallback_motion).__name__}"
+            raise ValueError(f"fallback_motion: expected 'nominal', a FeasibleReference or None, got {shown}")
         if isinstance(fallback_motion, FeasibleReference) and len(fallback_motion.states) != len(self.targets):
             raise ValueError(
                 f"fallback_motion: expected a motion of {len(self.targets)} samples (the path and its rest), got "

@@ -114,6 +114,7 @@ def test_a_model_motion_as_good_as_the_nominal_one_is_kept():
     ("kwargs", "message"),
     [
         ({"fallback_motion": "rigid"}, r"fallback_motion: expected 'nominal', a FeasibleReference or None, got 'rig"),
+        ({"fallback_motion": np.zeros((101, 2))}, r"FeasibleReference or None, got a ndarray"),
         ({"fallback_tolerance": -1e-3}, r"fallback_tolerance: expected a finite value >= 0 \[m\], got -0.001"),
         ({"fallback_tolerance": float("nan")}, r"fallback_tolerance: expected a finite value >= 0"),
     ],
