@@ -39,7 +39,8 @@ REST_AFTER_PATH = 2.0
 # PathTracker's default fallback_tolerance [m]: a reference motion more than 10 mm (RMSE) farther from the path than
 # the nominal arm's is no use for tracking it; closer than that, the model's own motion can be right where the nominal
 # arm's is not (a heavier plant that needs its input bounds: the linear residual's motion on the 40 % plant of seed 2
-# is 1.1 mm from the circle, and LB-MPC tracks with 8.7 mm with it, 51 mm with the nominal arm's motion).
+# is 1.1 mm from the circle, and LB-MPC tracks with 8.7 mm with it, 51 mm with the nominal arm's motion: the
+# linear_closed_loop_model_ref ablation with a 1 mm tolerance, revision 754cb66).
 FALLBACK_TOLERANCE = 1e-2
 
 
