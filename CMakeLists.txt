@@ -66,6 +66,8 @@ add_library(lbmpc_core STATIC
   cpp/src/worker_team.cpp
   cpp/src/condenser.cpp
   cpp/src/osqp_qp.cpp
+  cpp/src/active_set_qp.cpp
+  cpp/src/qp_solver.cpp
   cpp/src/inverse_kinematics.cpp
   cpp/src/riccati.cpp
   cpp/src/residual_model.cpp

@@ -3,7 +3,8 @@
 // (lbmpc.feasible_reference: a motion of the nominal model along it, as state and input reference), read from the CSV
 // that bench/make_circle_reference.py writes (make bench writes build/release/bench/circle_reference.csv once), the
 // last sample repeated past 20 s. The nominal arm is both the prediction model and the plant (no noise).
-// Controllers: nominal MPC; nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
+// Controllers: nominal MPC; nominal_active_set, nominal MPC with the active-set QP solver (the others use --qp's);
+// nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
 // every sample (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
 // LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
 // weights, or the weights of --model FILE instead of both random ones), at H = 10, 20, 50. A random LSTM's
@@ -14,10 +15,11 @@
 // two halves).
 // After the runs, "rest_comparison": the largest LB-MPC's non-LSTM part against nominal MPC, interleaved in one run.
 // Usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] [--mode rti|step|both]
-// [--reference FILE]: --horizon runs one horizon instead of all three, --only one controller (nominal,
+// [--reference FILE]: --horizon runs one horizon instead of all three, --only one controller (nominal, nominal_active_set,
 // nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model), --mode one mode (default both).
 // The LSTM's options (every LB-MPC controller): --lstm-threads N (MpcSettings.lstm_threads; N > 1 also pins this
 // thread to the CPU it runs on, as a real-time loop would be), --lstm-precision float32|bfloat16 (default: Lstm::load's).
+// --qp osqp|active_set: MpcSettings.qp_solver of every controller but nominal_active_set (default osqp).
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -43,6 +45,7 @@ struct LstmOptions {
   lbmpc::LstmPrecision precision = lbmpc::kDefaultLstmPrecision;  ///< precision of the LB-MPC models
 };
 LstmOptions g_lstm;
+lbmpc::QpSolverKind g_qp = lbmpc::QpSolverKind::osqp;  ///< --qp
 
 /// Consumes --lstm-threads N or --lstm-precision P at argv[i] (true), or leaves argv[i] alone (false).
 bool parse_lstm_option(int& i, int argc, char** argv) {
@@ -276,6 +279,7 @@ void compare_rest(const lbmpc::FlexibleArm& arm, const Task& task, const lbmpc::
   settings.horizon = horizon;
   settings.allow_fingerprint_mismatch = true;
   settings.lstm_threads = g_lstm.threads;
+  settings.qp_solver = g_qp;
   lbmpc::Controller nominal(arm, settings), flushed(arm, settings), lbmpc(arm, settings, lstm);
   ClosedLoop nominal_loop(nominal, task, rounds * kNominalBlock, true),
       flushed_loop(flushed, task, rounds * kNominalBlock, true), lbmpc_loop(lbmpc, task, rounds * kLstmBlock, true);
@@ -311,10 +315,12 @@ int main(int argc, char** argv) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::printf("usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] "
-                  "[--mode rti|step|both] [--reference FILE]\n");
+                  "[--mode rti|step|both] [--reference FILE] [--qp osqp|active_set] [--lstm-threads N] "
+                  "[--lstm-precision float32|bfloat16]\n");
       return 0;
     }
-    if (arg == "--model" || arg == "--horizon" || arg == "--only" || arg == "--reference" || arg == "--mode") {
+    if (arg == "--model" || arg == "--horizon" || arg == "--only" || arg == "--reference" || arg == "--mode" ||
+        arg == "--qp") {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "step_latency: %s needs a value\n", arg.c_str());
         return 2;
@@ -323,6 +329,14 @@ int main(int argc, char** argv) {
       if (arg == "--model") model_path = value;
       if (arg == "--only") only = value;
       if (arg == "--reference") reference_path = value;
+      if (arg == "--qp") {
+        try {
+          g_qp = lbmpc::parse_qp_solver(value, "--qp");
+        } catch (const std::exception& e) {
+          std::fprintf(stderr, "step_latency: %s\n", e.what());
+          return 2;
+        }
+      }
       if (arg == "--mode") {
         if (value != "rti" && value != "step" && value != "both") {
           std::fprintf(stderr, "step_latency: --mode must be rti, step or both, got '%s'\n", value.c_str());
@@ -358,9 +372,11 @@ int main(int argc, char** argv) {
     std::string name;
     std::unique_ptr<lbmpc::Lstm> lstm;
     bool flush_before_step;
+    lbmpc::QpSolverKind qp = g_qp;
   };
   std::vector<Variant> variants;
   variants.push_back({"nominal", nullptr, false});
+  variants.push_back({"nominal_active_set", nullptr, false, lbmpc::QpSolverKind::active_set});
   // Nominal MPC starting every step with the L2 cache cleared the way LB-MPC hidden 512's weights clear it:
   // the floor for "the rest" of that controller.
   variants.push_back({"nominal_l2_flushed", nullptr, true});
@@ -403,8 +419,8 @@ int main(int argc, char** argv) {
   std::printf("{\n  \"steps\": %d,\n  \"task\": \"default 20 s circle with its feasible reference (%s), nominal arm as "
               "plant, no noise\",\n",
               steps, reference_path.c_str());
-  std::printf("  \"lstm_threads\": %d, \"lstm_precision\": \"%s\",\n  \"runs\": [\n", g_lstm.threads,
-              lbmpc::precision_name(g_lstm.precision));
+  std::printf("  \"lstm_threads\": %d, \"lstm_precision\": \"%s\", \"qp_solver\": \"%s\",\n  \"runs\": [\n",
+              g_lstm.threads, lbmpc::precision_name(g_lstm.precision), lbmpc::qp_solver_name(g_qp));
   for (std::size_t v = 0; v < variants.size(); ++v) {
     const double window_us = variants[v].lstm ? window_prediction_us(*variants[v].lstm) : 0.0;
     for (std::size_t h = 0; h < horizons.size(); ++h) {
@@ -413,6 +429,7 @@ int main(int argc, char** argv) {
         settings.horizon = horizons[h];
         settings.allow_fingerprint_mismatch = true;  // a --model may come from another nominal arm
         settings.lstm_threads = g_lstm.threads;
+        settings.qp_solver = variants[v].qp;
         auto controller = variants[v].lstm ? std::make_unique<lbmpc::Controller>(arm, settings, *variants[v].lstm)
                                            : std::make_unique<lbmpc::Controller>(arm, settings);
         const std::vector<float>* flush = variants[v].flush_before_step ? &flush_buffer : nullptr;

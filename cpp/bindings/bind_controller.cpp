@@ -153,11 +153,16 @@ void bind_controller(py::module_& m) {
           [](MpcSettings& s, int v) { s.osqp.check_termination = v; }, "OSQP residual check interval, >= 1")
       .def_property(
           "scaling", [](const MpcSettings& s) { return s.osqp.scaling; },
-          [](MpcSettings& s, int v) { s.osqp.scaling = v; }, "OSQP Ruiz equilibration passes, >= 0");
+          [](MpcSettings& s, int v) { s.osqp.scaling = v; }, "OSQP Ruiz equilibration passes, >= 0")
+      .def_property(
+          "qp_solver", [](const MpcSettings& s) { return std::string(qp_solver_name(s.qp_solver)); },
+          [](MpcSettings& s, const std::string& v) { s.qp_solver = parse_qp_solver(v, "MpcSettings.qp_solver"); },
+          "the condensed QP's solver: \"osqp\" (ADMM, the default) or \"active_set\" (Goldfarb-Idnani, exact to "
+          "rounding; max_iter limits its active-set changes)");
 
   py::class_<Controller>(m, "Controller",
                          "Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, "
-                         "real-time iteration, one persistent OSQP workspace.")
+                         "real-time iteration, one persistent QP solver (settings.qp_solver).")
       .def(py::init([](const FlexibleArm& nominal, const MpcSettings& settings, const py::object& residual) {
              if (residual.is_none()) return std::make_unique<Controller>(nominal, settings);
              if (py::isinstance<Lstm>(residual)) {  // the LSTM's threads come from settings.lstm_threads

@@ -88,6 +88,8 @@ void MpcSettings::validate() const {
   const std::string threads = std::to_string(LstmLimits::min_threads) + ".." + std::to_string(LstmLimits::max_threads);
   require(lstm_threads >= LstmLimits::min_threads && lstm_threads <= LstmLimits::max_threads, "lstm_threads",
           threads.c_str(), lstm_threads);
+  require(qp_solver == QpSolverKind::osqp || qp_solver == QpSolverKind::active_set, "qp_solver",
+          "osqp or active_set", static_cast<int>(qp_solver));
   osqp.validate();
 }
 
@@ -103,7 +105,7 @@ Controller::Controller(const FlexibleArm& nominal, const MpcSettings& settings,
       lin_(nx_, nu_, horizon_),
       cost_(nx_, nu_, horizon_),
       condenser_(nx_, nu_, horizon_),
-      qp_(condenser_.constraint_matrix(), settings.osqp),
+      qp_(make_qp_solver(settings.qp_solver, condenser_.constraint_matrix(), settings.osqp)),
       riccati_(nx_, nu_) {
   if (residual_model) {
     predictor_ = std::make_unique<ResidualPredictor>(std::move(residual_model), nx_, nu_, settings_.dt, horizon_,
@@ -181,7 +183,7 @@ void Controller::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen:
   plan_entries_ = horizon_;
   failed_samples_ = 0;
   warm_dual_.setZero();
-  qp_.restart();  // a new run starts like a new controller (rho, OSQP's scaled data)
+  qp_->restart();  // a new run starts like a new controller (rho, OSQP's scaled data)
   nominal_next_ = x0;
   has_previous_ = false;
   is_reset_ = true;
@@ -292,8 +294,8 @@ void Controller::prepare_about(const Eigen::Ref<const Eigen::VectorXd>* measured
   info_.time_lstm_us = model_us;
 
   const Stopwatch qp;
-  qp_.set_hessian(condenser_.hessian());
-  qp_.set_bounds(condenser_.lower(), condenser_.upper());
+  qp_->set_hessian(condenser_.hessian());
+  qp_->set_bounds(condenser_.lower(), condenser_.upper());
   info_.time_qp_us = qp.microseconds();
   prepared_ = true;
   info_.time_prepare_us = total.microseconds();
@@ -337,7 +339,7 @@ const Eigen::Vector2d& Controller::feedback(const Eigen::Ref<const Eigen::Vector
     info_.time_lstm_us += model_us;
     deviation_.setZero();
     qp = Stopwatch();
-    qp_.set_hessian(condenser_.hessian());
+    qp_->set_hessian(condenser_.hessian());
     const bool solved = solve_qp(deviation_);
     info_.time_qp_us += qp.microseconds();
     if (!solved) {
@@ -501,15 +503,15 @@ bool Controller::solve_qp(const Eigen::Ref<const Eigen::VectorXd>& deviation) {
   // Warm start: the guess as increments from u_prev, and the previous duals shifted by one stage.
   plan_du_.head(nu_) = plan_u_.col(0) - u_prev_;
   for (int l = 1; l < horizon_; ++l) plan_du_.segment(l * nu_, nu_) = plan_u_.col(l) - plan_u_.col(l - 1);
-  if (settings_.osqp.warm_start) qp_.warm_start(plan_du_, warm_dual_);
-  const bool solved = qp_.solve(qp_gradient_);
-  info_.qp_iterations += qp_.iterations();
-  info_.solver_status = qp_.status();
-  info_.solver_status_text = qp_.status_text();
-  qp_solution_ = qp_.solution();
+  if (settings_.osqp.warm_start) qp_->warm_start(plan_du_, warm_dual_);
+  const bool solved = qp_->solve(qp_gradient_);
+  info_.qp_iterations += qp_->iterations();
+  info_.solver_status = qp_->status();
+  info_.solver_status_text = qp_->status_text();
+  qp_solution_ = qp_->solution();
   if (solved) {
     condenser_.inputs(u_prev_, qp_solution_, plan_u_);
-    warm_dual_ = qp_.dual();
+    warm_dual_ = qp_->dual();
     plan_du_ = qp_solution_;
   } else {
     warm_dual_.setZero();
@@ -571,7 +573,7 @@ void Controller::set_qp_iteration_limit(int max_iter) {
     throw std::invalid_argument("Controller.set_qp_iteration_limit: max_iter: expected >= 1, got " +
                                 std::to_string(max_iter));
   }
-  qp_.set_max_iterations(max_iter);
+  qp_->set_max_iterations(max_iter);
 }
 
 QpSnapshot Controller::last_qp() const {

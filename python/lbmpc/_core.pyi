@@ -458,6 +458,13 @@ class MpcSettings:
     @polish.setter
     def polish(self, arg1: bool) -> None: ...
     @property
+    def qp_solver(self) -> str:
+        """
+        the condensed QP's solver: "osqp" (ADMM, the default) or "active_set" (Goldfarb-Idnani, exact to rounding; max_iter limits its active-set changes)
+        """
+    @qp_solver.setter
+    def qp_solver(self, arg1: str) -> None: ...
+    @property
     def residual_jacobians(self) -> bool:
         """
         add the residual model's row Jacobians (when it has row_jacobian) to the prediction's A_l, B_l

@@ -10,6 +10,7 @@ add_executable(lbmpc_cpp_tests
   test_worker_team.cpp
   test_condenser.cpp
   test_osqp_qp.cpp
+  test_active_set_qp.cpp
   test_riccati.cpp
   test_inverse_kinematics.cpp
   test_residual_model.cpp

@@ -134,6 +134,19 @@ TEST(NoAllocation, NominalStepDoesNotAllocate) {
   run_closed_loop_without_allocation(controller, 150);
 }
 
+TEST(NoAllocation, ActiveSetQpSolverDoesNotAllocate) {
+  const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
+  lbmpc::MpcSettings settings;
+  settings.qp_solver = lbmpc::QpSolverKind::active_set;
+  settings.du_max = Eigen::Vector2d(0.05, 0.05);  // tight enough that bounds are added and dropped
+  lbmpc::Controller nominal(arm, settings);
+  run_closed_loop_without_allocation(nominal, 150);
+  settings.sqp_iterations = 2;
+  lbmpc::Controller with_residual(arm, settings, std::make_unique<SumModel>(arm.nx(), arm.nu()));
+  run_closed_loop_without_allocation(with_residual, 60);
+  EXPECT_GT(with_residual.info().qp_iterations, 0) << "no bound was active: the test misses the active-set updates";
+}
+
 TEST(NoAllocation, StepWithResidualModelAndSqpIterationsDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   lbmpc::MpcSettings settings;

@@ -32,11 +32,6 @@ def swing_reference(k, horizon):
     return np.column_stack([1.8 * np.cos(angle), 1.8 * np.sin(angle)])
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return lbmpc.FlexibleArm(lbmpc.ArmParams())
-
-
 def run_steps(controller, arm, steps, reference):
     x = np.zeros(arm.nx)
     controller.reset(x, np.zeros(2))

@@ -10,11 +10,6 @@ from lbmpc.reference import circle_reference, horizon_window
 U_MAX, DU_MAX = 20.0, 1.0
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return lbmpc.FlexibleArm(lbmpc.ArmParams())
-
-
 def swing_reference(k, horizon):
     """A reference that drives the tip 0.6 rad around joint 1 in about 1.5 s: saturates u and du."""
     t = 0.01 * (np.arange(horizon) + k + 1)

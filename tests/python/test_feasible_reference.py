@@ -11,11 +11,6 @@ from lbmpc.reference import circle_reference
 
 
 @pytest.fixture(scope="module")
-def arm():
-    return lbmpc.FlexibleArm(lbmpc.ArmParams())
-
-
-@pytest.fixture(scope="module")
 def circle(arm):
     return feasible_reference(arm, circle_reference())
 

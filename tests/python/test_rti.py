@@ -4,19 +4,8 @@ import numpy as np
 import pytest
 
 import lbmpc
-from lbmpc.feasible_reference import feasible_reference
 from lbmpc.plant import ActualPlant
 from lbmpc.reference import circle_reference, horizon_window
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return lbmpc.FlexibleArm(lbmpc.ArmParams())
-
-
-@pytest.fixture(scope="module")
-def feasible(arm):
-    return feasible_reference(arm, circle_reference())
 
 
 def run_circle(controller, plant_step, feasible, samples, real_time_iteration, x0=None):

@@ -7,6 +7,7 @@
 #include "lbmpc/arm.hpp"
 #include "lbmpc/condenser.hpp"
 #include "lbmpc/osqp_qp.hpp"
+#include "lbmpc/qp_solver.hpp"
 #include "lbmpc/lstm_residual_model.hpp"
 #include "lbmpc/residual_predictor.hpp"
 #include "lbmpc/riccati.hpp"
@@ -43,7 +44,11 @@ struct MpcSettings {
   /// without a solved QP in a row, see Controller::feedback).
   Eigen::Vector2d brake_damping{50.0, 50.0};
   int lstm_threads = 1;  ///< threads of the residual LSTM (the caller and lstm_threads - 1 pinned workers), 1..64
-  OsqpSettings osqp;                    ///< QP solver settings
+  /// The condensed QP's solver: OSQP (ADMM to eps_abs / eps_rel, a KKT refactorization in every prepare) or
+  /// active_set (Goldfarb-Idnani: a Cholesky factorization in prepare, exact to rounding; faster at H = 20, see
+  /// docs/results.md).
+  QpSolverKind qp_solver = QpSolverKind::osqp;
+  OsqpSettings osqp;                    ///< OSQP's settings (of them, max_iter also limits the active-set changes)
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
   void validate() const;
@@ -58,9 +63,9 @@ struct StepInfo {
   bool braking = false;      ///< fallback with the shifted plan run out: the joint-damping brake was applied
   int failed_samples = 0;    ///< samples in a row, this one included, whose first QP failed (0: it solved)
   bool residual_rejected = false;  ///< the residual model returned a non-finite value: the nominal prediction was used
-  int solver_status = 0;     ///< OSQP status_val of the last solve
-  const char* solver_status_text = "not run";  ///< OSQP status string of the last solve
-  int qp_iterations = 0;     ///< ADMM iterations summed over the QP solves
+  int solver_status = 0;     ///< qp_status code (OSQP's status_val numbering) of the last solve
+  const char* solver_status_text = "not run";  ///< the QP solver's status text of the last solve
+  int qp_iterations = 0;     ///< ADMM iterations (OSQP) or active-set changes summed over the QP solves
   int riccati_iterations = 0;   ///< iterations of the terminal LQR (0: not computed)
   bool terminal_lqr_converged = false;
   double cost = 0.0;         ///< cost of the applied plan in the last linearized model
@@ -69,7 +74,7 @@ struct StepInfo {
   double time_total_us = 0.0;     ///< time_prepare_us + time_feedback_us
   double time_lstm_us = 0.0;      ///< inside the residual model (predictions and row Jacobians)
   double time_condense_us = 0.0;  ///< reference states, linearization, terminal LQR, condensing (model excluded)
-  double time_qp_us = 0.0;        ///< OSQP: Hessian and bounds update (preparation) and the solves
+  double time_qp_us = 0.0;        ///< QP solver: Hessian and bounds update (preparation) and the solves
   Eigen::MatrixXd planned_u;      ///< H x 2 planned inputs u_k .. u_{k+H-1} [N m] (before the exact projection)
   Eigen::MatrixXd predicted_tip;  ///< H x 2 predicted tip path at samples k+1 .. k+H [m]
 };
@@ -82,13 +87,15 @@ struct QpSnapshot {
 
 /// Learning-based MPC of the flexible arm: nominal RK4 model plus (optionally) a learned residual predicted
 /// autoregressively over the horizon; real-time iteration (one Gauss-Newton QP per sample, as acados' SQP-RTI) over
-/// a condensed dense QP in the increments dU, solved with one persistent OSQP workspace. All memory is laid out in
+/// a condensed dense QP in the increments dU, solved with one persistent QP solver (MpcSettings::qp_solver: OSQP or
+/// the Goldfarb-Idnani active-set method). All memory is laid out in
 /// the constructor; prepare(), feedback() and step() do not allocate.
 ///
 /// A sample k is split into two phases:
 /// - prepare(ref, ..) does everything that does not need the measurement x_k: the reference, the linearization of
 ///   the prediction along the previous plan shifted by one sample (the guess), the terminal LQR, the condensing, and
-///   OSQP's Hessian and bounds update with its KKT factorization. It linearizes about the predicted state
+///   the QP solver's Hessian and bounds update with its factorization (OSQP's KKT matrix, or the Cholesky factor
+///   of the active-set method). It linearizes about the predicted state
 ///   x^_k = f_nom(x_{k-1}, u_{k-1}) + r^_k from the last measured state and applied input, where r^_k is the
 ///   residual model's own prediction of the residual dx_k (window 0, from the finished history; zero for nominal
 ///   MPC). Right after reset() it linearizes about reset's x0, whose residual is zero. The model's H stage windows
@@ -127,7 +134,7 @@ class Controller {
   bool has_residual_model() const { return predictor_ != nullptr; }
 
   /// Starts a run at the state x0 (nx) with the previous input u_prev (2, within +-u_max): the plan becomes
-  /// "hold u_prev", the residual history is filled with rest rows, OSQP's workspace starts over (a run after reset
+  /// "hold u_prev", the residual history is filled with rest rows, the QP solver starts over (a run after reset
   /// gives the same inputs as on a new controller, to the bit), nothing is prepared. Allocates (not for the loop).
   void reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev);
 
@@ -157,7 +164,8 @@ class Controller {
                               const Eigen::Ref<const Eigen::MatrixXd>& state_ref,
                               const Eigen::Ref<const Eigen::MatrixXd>& input_ref);
 
-  /// Changes the QP's ADMM iteration limit (settings().osqp.max_iter at construction) from the next solve on, e.g.
+  /// Changes the QP's iteration limit (ADMM iterations or active-set changes; settings().osqp.max_iter at
+  /// construction) from the next solve on, e.g.
   /// to fit a deadline. max_iter >= 1 (std::invalid_argument naming it otherwise).
   void set_qp_iteration_limit(int max_iter);
 
@@ -206,7 +214,7 @@ class Controller {
   LinearizedPrediction lin_;
   CondenserCost cost_;
   Condenser condenser_;
-  OsqpQp qp_;
+  std::unique_ptr<QpSolver> qp_;
   RiccatiSolver riccati_;
 
   Eigen::VectorXd stage_state_weight_;  // diag(W), nx
@@ -216,7 +224,7 @@ class Controller {
   Eigen::VectorXd plan_du_;             // n, increments of plan_u_ from u_prev_
   Eigen::VectorXd warm_dual_;           // m
   Eigen::VectorXd qp_gradient_;         // n, q(d) of the last solve
-  Eigen::VectorXd qp_solution_;         // n, last OSQP solution
+  Eigen::VectorXd qp_solution_;         // n, last QP solution
   Eigen::VectorXd cost_scratch_;        // n
   Eigen::Vector2d u_prev_, u_applied_, brake_target_;
   Eigen::VectorXd nominal_next_;        // f_nom(x_{k-1}, u_{k-1}) (after reset: x0), the nominal prediction of x_k

@@ -4,6 +4,8 @@
 #include <string>
 #include <vector>
 
+#include "lbmpc/qp_solver.hpp"
+
 namespace lbmpc {
 
 /// Settings of the OSQP ADMM solver (OSQP 0.6 names). Tolerances are absolute/relative residual bounds.
@@ -29,48 +31,48 @@ struct OsqpSettings {
 /// are updated in two parts so that the expensive one can run before q is known: set_hessian (re-equilibration and
 /// KKT refactorization) and set_bounds, then solve(q) (only the linear cost changes: ADMM iterations on the existing
 /// factorization). Nothing allocates after the constructor except restart().
-class OsqpQp {
+class OsqpQp final : public QpSolver {
  public:
   /// constraint_matrix: A, m x n (its nonzero pattern and values are kept).
   OsqpQp(const Eigen::Ref<const Eigen::MatrixXd>& constraint_matrix, const OsqpSettings& settings);
-  ~OsqpQp();
+  ~OsqpQp() override;
   OsqpQp(const OsqpQp&) = delete;
   OsqpQp& operator=(const OsqpQp&) = delete;
   OsqpQp(OsqpQp&& other) noexcept;
   OsqpQp& operator=(OsqpQp&& other) noexcept;
 
-  int n_variables() const { return n_; }
-  int n_constraints() const { return m_; }
+  int n_variables() const override { return n_; }
+  int n_constraints() const override { return m_; }
 
   /// A new workspace as after construction: rho (which adaptive rho changes during long solves, for the next solves
   /// too), the iteration limit, the stored data and their scaling start over, so the next solves repeat those of a
   /// new OsqpQp bit for bit. Allocates (a new run, not the loop).
-  void restart();
+  void restart() override;
   /// Primal (n) and dual (m) starting point for the next solve (used when settings.warm_start); applied by solve(),
   /// after the data updates (OSQP rescales its iterates when P changes).
-  void warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& y);
+  void warm_start(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& y) override;
   /// New P (n x n symmetric, upper triangle read), with A's values given again (so that repeated re-equilibration
   /// cannot drift them): re-equilibration (settings.scaling) and KKT refactorization. Returns false if OSQP rejects
   /// it (the next solve() then fails).
-  bool set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P);
+  bool set_hessian(const Eigen::Ref<const Eigen::MatrixXd>& P) override;
   /// New bounds l, u (m, l <= u). Returns false if OSQP rejects them (the next solve() then fails).
-  bool set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
+  bool set_bounds(const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u) override;
   /// Updates q (n) and solves with the current P, bounds and warm start. Returns true if OSQP reports "solved" and
   /// the solution is finite.
-  bool solve(const Eigen::Ref<const Eigen::VectorXd>& q);
+  bool solve(const Eigen::Ref<const Eigen::VectorXd>& q) override;
   /// set_hessian, set_bounds and solve(q) in one call.
   bool solve(const Eigen::Ref<const Eigen::MatrixXd>& P, const Eigen::Ref<const Eigen::VectorXd>& q,
              const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u);
   /// The ADMM iteration limit of the next solves (>= 1; std::invalid_argument otherwise).
-  void set_max_iterations(int max_iter);
+  void set_max_iterations(int max_iter) override;
 
-  bool solved() const { return solved_; }
-  int status() const;              ///< OSQP status_val (1 solved, -2 max iterations, ...)
-  const char* status_text() const;  ///< OSQP status string, e.g. "solved", "maximum iterations reached"
-  int iterations() const;          ///< ADMM iterations of the last solve
-  double objective() const;        ///< 1/2 x'Px + q'x at the solution
-  Eigen::Map<const Eigen::VectorXd> solution() const;  ///< x, n
-  Eigen::Map<const Eigen::VectorXd> dual() const;      ///< y, m
+  bool solved() const override { return solved_; }
+  int status() const override;              ///< OSQP status_val (1 solved, -2 max iterations, ...)
+  const char* status_text() const override;  ///< OSQP status string, e.g. "solved", "maximum iterations reached"
+  int iterations() const override;          ///< ADMM iterations of the last solve
+  double objective() const override;        ///< 1/2 x'Px + q'x at the solution
+  Eigen::Map<const Eigen::VectorXd> solution() const override;  ///< x, n
+  Eigen::Map<const Eigen::VectorXd> dual() const override;      ///< y, m
 
  private:
   void setup();  ///< a workspace from the stored structure (P = I, q = 0, no bounds)
