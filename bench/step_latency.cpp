@@ -3,7 +3,7 @@
 // (lbmpc.feasible_reference: a motion of the nominal model along it, as state and input reference), read from the CSV
 // that bench/make_circle_reference.py writes (make bench writes build/release/bench/circle_reference.csv once), the
 // last sample repeated past 20 s. The nominal arm is both the prediction model and the plant (no noise).
-// Controllers: nominal MPC; nominal_active_set, nominal MPC with the active-set QP solver (the others use --qp's);
+// Controllers: nominal MPC; nominal_osqp, nominal MPC with OSQP as the QP solver (the others use --qp's);
 // nominal_l2_flushed, nominal MPC with 12.7 MB streamed through the cache before
 // every sample (untimed), as the hidden-512 weights do, the fair reference for that controller's non-LSTM part;
 // LB-MPC with a residual LSTM of hidden 64 and of hidden 512 (2 layers, p = 5, random
@@ -15,11 +15,11 @@
 // two halves).
 // After the runs, "rest_comparison": the largest LB-MPC's non-LSTM part against nominal MPC, interleaved in one run.
 // Usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] [--mode rti|step|both]
-// [--reference FILE]: --horizon runs one horizon instead of all three, --only one controller (nominal, nominal_active_set,
+// [--reference FILE]: --horizon runs one horizon instead of all three, --only one controller (nominal, nominal_osqp,
 // nominal_l2_flushed, lbmpc_hidden_64, lbmpc_hidden_512, lbmpc_model), --mode one mode (default both).
 // The LSTM's options (every LB-MPC controller): --lstm-threads N (MpcSettings.lstm_threads; N > 1 also pins this
 // thread to the CPU it runs on, as a real-time loop would be), --lstm-precision float32|bfloat16 (default: Lstm::load's).
-// --qp osqp|active_set: MpcSettings.qp_solver of every controller but nominal_active_set (default osqp).
+// --qp active_set|osqp: MpcSettings.qp_solver of every controller but nominal_osqp (default: MpcSettings's).
 // Prints JSON: p50, p99, max per part.
 #include <algorithm>
 #include <chrono>
@@ -45,7 +45,7 @@ struct LstmOptions {
   lbmpc::LstmPrecision precision = lbmpc::kDefaultLstmPrecision;  ///< precision of the LB-MPC models
 };
 LstmOptions g_lstm;
-lbmpc::QpSolverKind g_qp = lbmpc::QpSolverKind::osqp;  ///< --qp
+lbmpc::QpSolverKind g_qp = lbmpc::MpcSettings{}.qp_solver;  ///< --qp
 
 /// Consumes --lstm-threads N or --lstm-precision P at argv[i] (true), or leaves argv[i] alone (false).
 bool parse_lstm_option(int& i, int argc, char** argv) {
@@ -315,7 +315,7 @@ int main(int argc, char** argv) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::printf("usage: step_latency [N samples, default 2000] [--model FILE] [--horizon H] [--only NAME] "
-                  "[--mode rti|step|both] [--reference FILE] [--qp osqp|active_set] [--lstm-threads N] "
+                  "[--mode rti|step|both] [--reference FILE] [--qp active_set|osqp] [--lstm-threads N] "
                   "[--lstm-precision float32|bfloat16]\n");
       return 0;
     }
@@ -376,7 +376,7 @@ int main(int argc, char** argv) {
   };
   std::vector<Variant> variants;
   variants.push_back({"nominal", nullptr, false});
-  variants.push_back({"nominal_active_set", nullptr, false, lbmpc::QpSolverKind::active_set});
+  variants.push_back({"nominal_osqp", nullptr, false, lbmpc::QpSolverKind::osqp});
   // Nominal MPC starting every step with the L2 cache cleared the way LB-MPC hidden 512's weights clear it:
   // the floor for "the rest" of that controller.
   variants.push_back({"nominal_l2_flushed", nullptr, true});

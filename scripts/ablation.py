@@ -29,6 +29,10 @@ RECOMMENDED = REPO / "configs" / "recommended.toml"
 #: top of the file named under "file")
 RECIPES: dict[str, tuple[str, dict]] = {
     "recommended": ("configs/recommended.toml", {"file": RECOMMENDED}),
+    "recommended_osqp": (
+        "configs/recommended.toml with OSQP as the QP solver (default: the active-set solver)",
+        {"file": RECOMMENDED, "mpc": {"qp_solver": "osqp"}},
+    ),
     "paper": ("the paper: 2 x 512 LSTM on the cosine excitation, nominal reference", {}),
     "paper_float32": (
         "the paper's recipe, the LSTM's weights in float32 (default: bfloat16)",

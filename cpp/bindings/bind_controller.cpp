@@ -157,8 +157,8 @@ void bind_controller(py::module_& m) {
       .def_property(
           "qp_solver", [](const MpcSettings& s) { return std::string(qp_solver_name(s.qp_solver)); },
           [](MpcSettings& s, const std::string& v) { s.qp_solver = parse_qp_solver(v, "MpcSettings.qp_solver"); },
-          "the condensed QP's solver: \"osqp\" (ADMM, the default) or \"active_set\" (Goldfarb-Idnani, exact to "
-          "rounding; max_iter limits its active-set changes)");
+          "the condensed QP's solver: \"active_set\" (Goldfarb-Idnani, exact to rounding, the default; max_iter "
+          "limits its active-set changes) or \"osqp\" (ADMM to eps_abs / eps_rel)");
 
   py::class_<Controller>(m, "Controller",
                          "Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, "

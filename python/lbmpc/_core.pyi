@@ -460,7 +460,7 @@ class MpcSettings:
     @property
     def qp_solver(self) -> str:
         """
-        the condensed QP's solver: "osqp" (ADMM, the default) or "active_set" (Goldfarb-Idnani, exact to rounding; max_iter limits its active-set changes)
+        the condensed QP's solver: "active_set" (Goldfarb-Idnani, exact to rounding, the default; max_iter limits its active-set changes) or "osqp" (ADMM to eps_abs / eps_rel)
         """
     @qp_solver.setter
     def qp_solver(self, arg1: str) -> None: ...

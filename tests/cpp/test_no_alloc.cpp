@@ -129,9 +129,12 @@ TEST(NoAllocation, DetectorsSeeAnAllocation) {
 
 TEST(NoAllocation, NominalStepDoesNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
-  lbmpc::MpcSettings settings;
-  lbmpc::Controller controller(arm, settings);
-  run_closed_loop_without_allocation(controller, 150);
+  for (const auto solver : {lbmpc::QpSolverKind::active_set, lbmpc::QpSolverKind::osqp}) {
+    lbmpc::MpcSettings settings;
+    settings.qp_solver = solver;
+    lbmpc::Controller controller(arm, settings);
+    run_closed_loop_without_allocation(controller, 150);
+  }
 }
 
 TEST(NoAllocation, ActiveSetQpSolverDoesNotAllocate) {
@@ -202,6 +205,7 @@ TEST(NoAllocation, FallbackAndBrakeDoNotAllocate) {
   const lbmpc::FlexibleArm arm{lbmpc::ArmParams{}};
   lbmpc::MpcSettings settings;
   settings.horizon = 10;
+  settings.qp_solver = lbmpc::QpSolverKind::osqp;  // one ADMM iteration never solves: every QP fails
   settings.osqp.max_iter = 1;
   settings.osqp.check_termination = 1;
   settings.osqp.eps_abs = settings.osqp.eps_rel = 1e-12;

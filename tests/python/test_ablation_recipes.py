@@ -13,7 +13,7 @@ ablation = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(ablation)
 
 
-@pytest.mark.parametrize("name", sorted(set(ablation.RECIPES) - {"recommended"}))
+@pytest.mark.parametrize("name", sorted(n for n in ablation.RECIPES if not n.startswith("recommended")))
 def test_every_recipe_is_a_valid_config_whose_name_matches_its_keys(name):
     config = ablation.recipe_config(name, 2, "validation", [0.3])
     assert (config.experiment.seeds, config.experiment.trajectories, config.experiment.levels) == (
@@ -33,6 +33,9 @@ def test_the_paper_recipe_is_configs_paper_toml_and_recommended_is_configs_recom
     assert paper == load(REPO / "configs" / "paper.toml", {"experiment": {"seeds": 1}})
     recommended = ablation.recipe_config("recommended", 1, "evaluation", None)
     assert recommended == load(REPO / "configs" / "recommended.toml")
+    osqp = ablation.recipe_config("recommended_osqp", 1, "evaluation", None)
+    assert osqp == load(REPO / "configs" / "recommended.toml", {"mpc": {"qp_solver": "osqp"}})
+    assert osqp.mpc_settings().qp_solver == "osqp" and recommended.mpc_settings().qp_solver == "active_set"
     # the recipe chosen on the validation paths: the fitted arm, the paper's data, the fitted arm's reference
     assert ablation.same_config(
         recommended, ablation.recipe_config("parametric_paper_model_ref", 1, "evaluation", None)

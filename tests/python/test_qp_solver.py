@@ -66,8 +66,8 @@ def test_active_set_handles_binding_bounds_after_a_kick(arm, feasible):
 
 
 def test_qp_solver_names(arm):
-    assert lbmpc.MpcSettings().qp_solver == "osqp"
-    assert lbmpc.MpcSettings(qp_solver="active_set").qp_solver == "active_set"
+    assert lbmpc.MpcSettings().qp_solver == "active_set"
+    assert lbmpc.MpcSettings(qp_solver="osqp").qp_solver == "osqp"
     with pytest.raises(ValueError, match=r"MpcSettings\.qp_solver: expected \"osqp\" or \"active_set\", got \"dense\""):
         lbmpc.MpcSettings(qp_solver="dense")
     settings = lbmpc.MpcSettings()

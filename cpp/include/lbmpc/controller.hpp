@@ -44,11 +44,11 @@ struct MpcSettings {
   /// without a solved QP in a row, see Controller::feedback).
   Eigen::Vector2d brake_damping{50.0, 50.0};
   int lstm_threads = 1;  ///< threads of the residual LSTM (the caller and lstm_threads - 1 pinned workers), 1..64
-  /// The condensed QP's solver: OSQP (ADMM to eps_abs / eps_rel, a KKT refactorization in every prepare) or
-  /// active_set (Goldfarb-Idnani: a Cholesky factorization in prepare, exact to rounding; faster at H = 20, see
-  /// docs/results.md).
-  QpSolverKind qp_solver = QpSolverKind::osqp;
-  OsqpSettings osqp;                    ///< OSQP's settings (of them, max_iter also limits the active-set changes)
+  /// The condensed QP's solver: active_set (Goldfarb-Idnani: a Cholesky factorization in prepare, exact to
+  /// rounding; at H = 20 on the default circle 0.6x OSQP's step time) or osqp (ADMM to eps_abs / eps_rel, a KKT
+  /// refactorization in every prepare). Tip RMSE of the two within 0.1 % (docs/results.md).
+  QpSolverKind qp_solver = QpSolverKind::active_set;
+  OsqpSettings osqp;                    ///< OSQP's settings (max_iter also limits the active-set changes)
 
   /// Throws std::invalid_argument naming the first bad field, its allowed range and its value.
   void validate() const;
