@@ -36,8 +36,8 @@ MpcSettings settings_from_kwargs(const py::kwargs& kwargs) {
   return settings;
 }
 
-/// "solved", "fallback: <OSQP status>" (the shifted plan), "brake: <OSQP status>" (the plan had run out), or
-/// "not solved: <OSQP status>" (a later SQP iteration failed; the sample's first solution was applied).
+/// "solved", "fallback: <QP status>" (the shifted plan), "brake: <QP status>" (the plan had run out), or
+/// "not solved: <QP status>" (a later SQP iteration failed; the sample's first solution was applied).
 std::string status_text(const StepInfo& info) {
   if (info.braking) return std::string("brake: ") + info.solver_status_text;
   if (info.fallback) return std::string("fallback: ") + info.solver_status_text;

@@ -537,7 +537,7 @@ class MpcSettings:
 
 class Controller:
     """
-    Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, real-time iteration, one persistent OSQP workspace.
+    Learning-based MPC of the flexible arm (nominal MPC when residual is None): condensed du-QP, real-time iteration, one persistent QP solver (settings.qp_solver).
     """
     def __init__(self, *, nominal: FlexibleArm, settings: MpcSettings = ..., residual: ArrayLike = None) -> None:
         """

@@ -133,6 +133,25 @@ TEST(ActiveSetQp, DuplicateRowsBindingTogether) {
   EXPECT_LE((qp.solution() - expected).cwiseAbs().maxCoeff(), 1e-12);
 }
 
+// A violated bound whose normal is a combination of the active ones (c = (a + b) / 2 with a and b at their bounds):
+// no primal step exists, the multipliers move until one of a, b drops (the dual step), then c is added.
+// min 1/2 |x - (5, 1.5)|^2  s.t.  x0 <= 1, x1 <= 1, (x0 + x1) / 2 <= 0.9: a, then b, are the most violated; at
+// (1, 1) c is violated by 0.1 and depends on them; the solution (1, 0.8) has a and c active (multipliers 3.3, 1.4).
+TEST(ActiveSetQp, DependentBoundTakesADualStep) {
+  Eigen::MatrixXd A(3, 2);
+  A << 1.0, 0.0, 0.0, 1.0, 0.5, 0.5;
+  ActiveSetQp qp(A, 100);
+  const double inf = std::numeric_limits<double>::infinity();
+  const Eigen::Vector3d l = Eigen::Vector3d::Constant(-inf), u(1.0, 1.0, 0.9);
+  ASSERT_TRUE(qp.set_hessian(Eigen::Matrix2d::Identity()));
+  ASSERT_TRUE(qp.set_bounds(l, u));
+  ASSERT_TRUE(qp.solve(Eigen::Vector2d(-5.0, -1.5))) << qp.status_text();
+  EXPECT_LE((qp.solution() - Eigen::Vector2d(1.0, 0.8)).cwiseAbs().maxCoeff(), 1e-14);
+  EXPECT_LE((qp.dual() - Eigen::Vector3d(3.3, 0.0, 1.4)).cwiseAbs().maxCoeff(), 1e-13);
+  EXPECT_EQ(qp.n_active(), 2);
+  EXPECT_EQ(qp.iterations(), 4);  // add a, add b, drop b (no primal step), add c
+}
+
 TEST(ActiveSetQp, ReportsRejectedDataAndTheIterationLimit) {
   const int nu = 2, H = 3, n = nu * H, m = 2 * n;
   ActiveSetQp qp(increment_rows(nu, H), 1);
