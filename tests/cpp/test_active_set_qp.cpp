@@ -33,8 +33,12 @@ void expect_kkt(const Eigen::MatrixXd& P, const Eigen::VectorXd& q, const Eigen:
   for (int i = 0; i < A.rows(); ++i) {
     EXPECT_GE(Ax(i), l(i) - ActiveSetQp::feasibility_tolerance) << "row " << i;
     EXPECT_LE(Ax(i), u(i) + ActiveSetQp::feasibility_tolerance) << "row " << i;
-    if (y(i) > 0.0) EXPECT_NEAR(Ax(i), u(i), 1e-8) << "upper multiplier on an inactive row " << i;
-    if (y(i) < 0.0) EXPECT_NEAR(Ax(i), l(i), 1e-8) << "lower multiplier on an inactive row " << i;
+    if (y(i) > 0.0) {
+      EXPECT_NEAR(Ax(i), u(i), 1e-8) << "upper multiplier on an inactive row " << i;
+    }
+    if (y(i) < 0.0) {
+      EXPECT_NEAR(Ax(i), l(i), 1e-8) << "lower multiplier on an inactive row " << i;
+    }
   }
 }
 
