@@ -171,10 +171,10 @@ bool ActiveSetQp::solve(const Eigen::Ref<const Eigen::VectorXd>& q) {
   scratch_.noalias() = J0_.triangularView<Eigen::Upper>().transpose() * q;
   x_.noalias() = J0_.triangularView<Eigen::Upper>() * scratch_;
   x_ = -x_;
+  Ax_.noalias() = A_ * x_;  // kept current with every step of x
 
   for (;;) {
     // Step 1: the most violated bound (none: optimal).
-    Ax_.noalias() = A_ * x_;
     int p = -1;
     double worst = -feasibility_tolerance;
     for (int c = 0; c < 2 * m_; ++c) {
