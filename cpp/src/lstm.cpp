@@ -26,10 +26,6 @@ void require_range(const char* name, int value, int lo, int hi) {
   }
 }
 
-// Unit groups of work handed to one thread at a time (about 32 units: small enough to balance two threads over a
-// 512-unit layer, large enough that claiming a chunk costs nothing next to its work).
-constexpr int kChunkUnits = 32;
-
 // Clears the upper halves of the vector registers once the LSTM's 256/512-bit code is done. Measured here (GCC 12,
 // -march=native, glibc 2.36, AMD EPYC under KVM): without it, glibc's SSE-encoded atan2 and round in the
 // controller's reference IK that follows a residual prediction took about 2.8 us per call instead of 0.2 us (55 us
@@ -219,7 +215,13 @@ LstmWorkspace::LstmWorkspace(std::shared_ptr<const LstmModel> model, int threads
   }
   const LstmModel& m = *model_;
   const int p = m.window(), hp = m.padded_hidden_;
-  chunk_groups_ = std::max(1, kChunkUnits / kGroupUnits);
+  // One contiguous share of the unit groups per thread (a thread that is late leaves its share to the others).
+  // Measured against chunks of 32 units claimed one by one (lstm_latency, 2 x 512, bfloat16, 2 threads, Zen 2):
+  // 3.85 ms against 4.40 ms per horizon; each core streams one contiguous half of every matrix. Smaller shares do
+  // not help when the second core is busy (a preempted worker holds its share whatever its size): there, one
+  // thread is faster (step_latency, rti, busy loop on the worker's core: 8.1 ms with two threads, 7.0 ms with one).
+  const int groups = hp / kGroupUnits;
+  chunk_groups_ = (groups + threads - 1) / threads;
   input_ = Eigen::VectorXf::Zero(m.n_in());
   window_inputs_ = Eigen::MatrixXf::Zero(m.n_in(), p);
   gates_ = Eigen::MatrixXf::Zero(4 * hp, p);

@@ -77,6 +77,82 @@ void accumulate_columns(const Weight* panels, Index panel_values, Index depth, c
   }
 }
 
+#if defined(__AVX2__) && defined(EIGEN_VECTORIZE_AVX) && !defined(EIGEN_VECTORIZE_AVX512)
+// Three or four columns on AVX2. One panel gives them 6 or 8 accumulators, too few to cover the FMA latency, and two
+// panels need more than the 16 registers; so these take three half panels (8 of a panel column's 16 values, one
+// packet) at once: 9 or 12 accumulators, 3 weight packets and one broadcast. Measured on the 2 x 512 layers (Zen 2,
+// bfloat16): 0.95 of the FMA peak for four columns against 0.75 with one panel, 0.73 against 0.58 for three.
+// Half `half` (0, 1) of a panel column as one packet, and where its lanes live among the panel's 2P output rows:
+// float32 keeps rows in order (lanes = rows 8 half .. 8 half + 7); bfloat16 is stored for the unpack of
+// load_bfloat16_pair (storage_row), so its lanes 0-3 are rows 4 half .. 4 half + 3, lanes 4-7 rows 8 + 4 half ...
+inline Packet load_half(const float* p) { return ploadu<Packet>(p); }
+inline Packet load_half(const std::uint16_t* p) {
+  const __m256i wide = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+  return _mm256_castsi256_ps(_mm256_slli_epi32(wide, 16));
+}
+inline Packet load_rows(const float* panel_rows, int half, const float*) {
+  return ploadu<Packet>(panel_rows + 8 * half);
+}
+inline Packet load_rows(const float* panel_rows, int half, const std::uint16_t*) {
+  const __m128 low = _mm_loadu_ps(panel_rows + 4 * half), high = _mm_loadu_ps(panel_rows + 8 + 4 * half);
+  return _mm256_insertf128_ps(_mm256_castps128_ps256(low), high, 1);
+}
+inline void store_rows(float* panel_rows, int half, const float*, Packet value) {
+  pstoreu(panel_rows + 8 * half, value);
+}
+inline void store_rows(float* panel_rows, int half, const std::uint16_t*, Packet value) {
+  _mm_storeu_ps(panel_rows + 4 * half, _mm256_castps256_ps128(value));
+  _mm_storeu_ps(panel_rows + 8 + 4 * half, _mm256_extractf128_ps(value, 1));
+}
+
+// out += W x for the Halves half panels first_half .. first_half + Halves - 1 (half q: panel q / 2, half q % 2) and
+// Columns columns; each row's sum over k in order, as in accumulate_columns.
+template <typename Weight, int Columns, int Halves>
+void accumulate_halves(const Weight* panels, Index panel_values, int first_half, Index depth, const float* const* x,
+                       float* out, Index out_stride) {
+  const Weight* source[Halves];
+  float* rows[Halves];
+  int half[Halves];
+  Packet acc[Halves][Columns];
+#pragma GCC unroll 8
+  for (int r = 0; r < Halves; ++r) {
+    const int q = first_half + r;
+    half[r] = q % 2;
+    source[r] = panels + (q / 2) * panel_values + half[r] * kGroupUnits;
+    rows[r] = out + (q / 2) * kPanelRows;
+#pragma GCC unroll 8
+    for (int c = 0; c < Columns; ++c) acc[r][c] = load_rows(rows[r] + c * out_stride, half[r], panels);
+  }
+  for (Index k = 0; k < depth; ++k) {
+    Packet w[Halves];
+#pragma GCC unroll 8
+    for (int r = 0; r < Halves; ++r) w[r] = load_half(source[r] + k * kPanelRows);
+#pragma GCC unroll 8
+    for (int c = 0; c < Columns; ++c) {
+      const Packet xk = pset1<Packet>(x[c][k]);
+#pragma GCC unroll 8
+      for (int r = 0; r < Halves; ++r) acc[r][c] = pmadd(w[r], xk, acc[r][c]);
+    }
+  }
+#pragma GCC unroll 8
+  for (int r = 0; r < Halves; ++r) {
+#pragma GCC unroll 8
+    for (int c = 0; c < Columns; ++c) store_rows(rows[r] + c * out_stride, half[r], panels, acc[r][c]);
+  }
+}
+
+// The 2 count half panels of `count` panels, three at a time.
+template <typename Weight, int Columns>
+void accumulate_in_halves(const Weight* panels, Index panel_values, int count, Index depth, const float* const* x,
+                          float* out, Index out_stride) {
+  int q = 0;
+  for (; q + 3 <= 2 * count; q += 3) {
+    accumulate_halves<Weight, Columns, 3>(panels, panel_values, q, depth, x, out, out_stride);
+  }
+  for (; q < 2 * count; ++q) accumulate_halves<Weight, Columns, 1>(panels, panel_values, q, depth, x, out, out_stride);
+}
+#endif
+
 // accumulate_columns for one panel with Columns = columns (1 .. MaxColumns), chosen at run time.
 template <typename Weight, int MaxColumns>
 void accumulate_dispatch(const Weight* panel, Index panel_values, Index depth, const float* const* x, int columns,
@@ -99,6 +175,13 @@ void accumulate_panels(const void* first_panel, Index panel_values, int count, I
     const float* const* xc = x + c0;
     float* o = out + c0 * out_stride;
     int r = 0;
+#if defined(__AVX2__) && defined(EIGEN_VECTORIZE_AVX) && !defined(EIGEN_VECTORIZE_AVX512)
+    if (n == 3 || n == 4) {
+      if (n == 3) accumulate_in_halves<Weight, 3>(w, panel_values, count, depth, xc, o, out_stride);
+      if (n == 4) accumulate_in_halves<Weight, 4>(w, panel_values, count, depth, xc, o, out_stride);
+      continue;
+    }
+#endif
     if (n == 1) {
       for (; r + 4 <= count; r += 4) {
         accumulate_columns<Weight, 1, 4>(w + r * panel_values, panel_values, depth, xc, o + r * kPanelRows, out_stride);

@@ -8,9 +8,10 @@
 //
 // Kernel. GatePanels::accumulate adds W x for up to kMaxColumns columns x at once (the windows of a wavefront
 // stage): every weight is loaded once and used for all columns, with the accumulators (2 packets per column and
-// panel) in registers; one or two columns take several panels at once. Each row's sum runs over the inputs in
-// order whatever the batching, so a column's result does not depend on the other columns or on how the units are
-// split between threads.
+// panel) in registers; one or two columns take several panels at once, three or four columns (on AVX2) three half
+// panels, so that every call has enough accumulators to cover the FMA latency. Each row's sum runs over the inputs
+// in order whatever the batching, so a column's result does not depend on the other columns or on how the units
+// are split between threads.
 //
 // Precision. float32, or bfloat16 (the top 16 bits of the float, rounded to nearest even at load): half the bytes,
 // converted to float32 in registers (two integer unpacks per 2P weights), products and sums in float32.
