@@ -283,7 +283,7 @@ int main(int argc, char** argv) {
         Eigen::MatrixXd outputs(n_out, horizon);
         const auto pass = [&] {
           for (int stage = 0; stage < p - 1 + horizon; ++stage) {
-            const int l = ws.predict_horizon_stage(stage, horizon, rows, outputs);
+            const int l = ws.predict_horizon_stage(stage, horizon, rows, outputs, 0);
             if (l >= 0 && l + p < rows.rows()) rows.row(l + p).head(n_out) = outputs.col(l).transpose();
           }
         };

@@ -228,6 +228,10 @@ LstmWorkspace::LstmWorkspace(std::shared_ptr<const LstmModel> model, int threads
   const auto layers = static_cast<std::size_t>(m.layers());
   for (auto& hidden : horizon_hidden_) hidden.assign(layers, Eigen::MatrixXf::Zero(hp, p));
   horizon_cell_.assign(layers, Eigen::MatrixXf::Zero(hp, p));
+  history_rows_ = Eigen::MatrixXd::Zero(p, m.n_in());
+  history_valid_from_ = p;  // nothing kept yet
+  for (auto& hidden : history_hidden_) hidden.assign(layers, Eigen::MatrixXf::Zero(hp, p));
+  history_cell_.assign(layers, Eigen::MatrixXf::Zero(hp, p));
   window_hidden_.assign(layers, Eigen::MatrixXf::Zero(hp, p));
   window_cell_ = Eigen::VectorXf::Zero(hp);
   head_output_ = Eigen::VectorXf::Zero(m.n_out());
@@ -302,10 +306,92 @@ void LstmWorkspace::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window
   end_of_wide_vector_code();
 }
 
-int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
+bool LstmWorkspace::take_history(const Eigen::Ref<const Eigen::MatrixXd>& rows, int h) {
+  const int p = model_->window();
+  // rows 0 .. h-1 are history rows p-h .. p-1 (kept as they are), or p-h+1 .. p-1 and a new one (pushed).
+  const auto kept_as = [&](int first_kept, int n) {
+    for (int i = 0; i < n; ++i) {
+      if (history_rows_.row(first_kept + i) != rows.row(i)) return false;
+    }
+    return true;
+  };
+  if (history_valid_from_ <= p - h && kept_as(p - h, h)) return true;
+  if (history_valid_from_ <= p - h + 1 && kept_as(p - h + 1, h - 1)) {
+    push_history(rows, h - 1);
+    return true;
+  }
+  return false;
+}
+
+void LstmWorkspace::push_history(const Eigen::Ref<const Eigen::MatrixXd>& rows, int row) {
+  // One stage of p columns: new entry e < p-1 is old entry e+1 advanced by the row (same column, its cell in
+  // place, its hidden state into the other buffer); new entry p-1 starts at the row, in the dropped entry's column.
+  const LstmModel& m = *model_;
+  const int p = m.window(), read = history_buffer_, write = 1 - read;
+  normalize_row(rows, row);
+  Phase& ph = *phase_;
+  ph.columns = p;
+  ph.project = true;
+  ph.recurrent_columns = p - 1;
+  ph.update_cells = true;
+  ph.gates = gates_.data();
+  for (std::size_t l = 0; l < m.layers_.size(); ++l) {
+    ph.layer = &m.layers_[l];
+    ph.shared_input = l == 0;
+    for (int c = 0; c < p; ++c) {
+      const Eigen::Index column = (history_base_ + 1 + c) % p;
+      ph.input[c] = l == 0 ? input_.data() : history_hidden_[write][l - 1].col(column).data();
+      ph.hidden_in[c] = history_hidden_[read][l].col(column).data();
+      ph.cell[c] = history_cell_[l].col(column).data();
+      ph.hidden_out[c] = history_hidden_[write][l].col(column).data();
+    }
+    run_phase(ph);
+  }
+  history_base_ = (history_base_ + 1) % p;
+  history_buffer_ = write;
+  for (int r = 0; r + 1 < p; ++r) history_rows_.row(r) = history_rows_.row(r + 1);
+  history_rows_.row(p - 1) = rows.row(row);
+  history_valid_from_ = std::max(0, history_valid_from_ - 1);
+}
+
+void LstmWorkspace::copy_history(int h, int count, bool to_slots) {
+  // The windows of stage h-1: l = max(0, h-p) .. min(count, h)-1, in slot l % p; window l is entry p-h+l.
   const LstmModel& m = *model_;
   const int p = m.window();
+  for (std::size_t layer = 0; layer < m.layers_.size(); ++layer) {
+    Eigen::MatrixXf& slot_hidden = horizon_hidden_[(h - 1) % 2][layer];
+    Eigen::MatrixXf& kept_hidden = history_hidden_[history_buffer_][layer];
+    for (int l = std::max(0, h - p); l < std::min(count, h); ++l) {
+      const Eigen::Index slot = l % p, kept = (history_base_ + p - h + l) % p;
+      if (to_slots) {
+        slot_hidden.col(slot) = kept_hidden.col(kept);
+        horizon_cell_[layer].col(slot) = history_cell_[layer].col(kept);
+      } else {
+        kept_hidden.col(kept) = slot_hidden.col(slot);
+        history_cell_[layer].col(kept) = horizon_cell_[layer].col(slot);
+      }
+    }
+  }
+}
+
+int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
+                                         Eigen::Ref<Eigen::MatrixXd> outputs, int history_rows) {
+  const LstmModel& m = *model_;
+  const int p = m.window();
+  const int h = count >= history_rows ? history_rows : 0;  // every window over the history must exist
+  if (stage < h) {
+    if (stage == 0) {
+      history_taken_ = take_history(rows, h);
+      if (history_taken_) ++history_reuses_;
+    }
+    if (history_taken_) {
+      if (stage == h - 1) copy_history(h, count, true);
+      const bool finishes = stage == p - 1;  // window 0 (h == p)
+      if (finishes) head_into(horizon_hidden_[stage % 2].back().col(0).data(), outputs.col(0));
+      end_of_wide_vector_code();
+      return finishes ? 0 : -1;
+    }
+  }
   // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s, window l at its time step s - l (the newest,
   // if it starts now, last: it has no previous state). Window l lives in slot l % p.
   const int first = std::max(0, stage - p + 1), last = std::min(count - 1, stage);
@@ -330,6 +416,11 @@ int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<
       ph.hidden_out[c] = write.col(slot).data();
     }
     run_phase(ph);
+  }
+  if (stage == h - 1) {  // keep what the history stages computed
+    copy_history(h, count, false);
+    history_rows_.bottomRows(h) = rows.topRows(h);
+    history_valid_from_ = p - h;
   }
   const bool finishes = finished >= 0 && finished < count;
   if (finishes) head_into(horizon_hidden_[stage % 2].back().col(finished % p).data(), outputs.col(finished));
@@ -392,7 +483,7 @@ void Lstm::predict_into(const Eigen::Ref<const Eigen::MatrixXd>& window, Eigen::
 
 int Lstm::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
                                 Eigen::Ref<Eigen::MatrixXd> outputs) {
-  return workspace_->predict_horizon_stage(stage, count, rows, outputs);
+  return workspace_->predict_horizon_stage(stage, count, rows, outputs, 0);
 }
 
 void Lstm::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int count, int feedback_column,
@@ -416,7 +507,7 @@ void Lstm::predict_autoregressive_into(Eigen::Ref<Eigen::MatrixXd> rows, int cou
   }
   if (!rows.allFinite()) fail("rows: expected finite values");
   for (int stage = 0; stage < count + p - 1; ++stage) {
-    const int finished = workspace_->predict_horizon_stage(stage, count, rows, outputs);
+    const int finished = workspace_->predict_horizon_stage(stage, count, rows, outputs, 0);
     if (finished >= 0 && finished + p < rows.rows()) {
       rows.row(finished + p).segment(feedback_column, n_out) = outputs.col(finished).transpose();
     }

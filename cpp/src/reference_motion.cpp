@@ -226,7 +226,7 @@ void ReferenceMotionPlanner::begin(const Eigen::Ref<const Eigen::MatrixXd>& tip_
 void ReferenceMotionPlanner::begin_model_pass() {
   if (!model_ || frozen_residuals_) return;
   ++result_.model_passes;
-  for (int stage = 0; stage < window_ - 1; ++stage) model_->predict_horizon_stage(stage, n_, rows_, model_out_);
+  for (int stage = 0; stage < window_ - 1; ++stage) model_->predict_horizon_stage(stage, n_, rows_, model_out_, 0);
 }
 
 void ReferenceMotionPlanner::write_row(int k, const Trajectory& t) {
@@ -249,7 +249,7 @@ void ReferenceMotionPlanner::advance(int k, Trajectory& t) {
     return;
   }
   write_row(k, t);
-  const int finished = model_->predict_horizon_stage(window_ - 1 + k, n_, rows_, model_out_);
+  const int finished = model_->predict_horizon_stage(window_ - 1 + k, n_, rows_, model_out_, 0);
   if (finished != k) {
     throw std::logic_error("ReferenceMotionPlanner: the residual model's predict_horizon_stage(" +
                            std::to_string(window_ - 1 + k) + ") returned window " + std::to_string(finished) +

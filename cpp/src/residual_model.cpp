@@ -28,7 +28,7 @@ FeatureLayout FeatureLayout::of(const std::string& feature_set, int nx, int nu) 
 }
 
 int ResidualModel::predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                         Eigen::Ref<Eigen::MatrixXd> outputs) {
+                                         Eigen::Ref<Eigen::MatrixXd> outputs, int /*history_rows*/) {
   const int p = info().window, finished = stage - p + 1;
   if (finished < 0 || finished >= count) return -1;
   predict_into(rows.middleRows(finished, p), outputs.col(finished));

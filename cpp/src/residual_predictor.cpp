@@ -82,8 +82,9 @@ int ResidualPredictor::advance_horizon(int stage) {
   // The windows first .. H as `count` windows of the model over the rows from `first` on.
   const int first = first_window(), count = horizon_ + 1 - first;
   const auto start = Clock::now();
+  // Rows 0 .. p-1 are finished samples: the history, of which the windows from `first` on read p - first.
   const int finished = model_->predict_horizon_stage(stage, count, features_.bottomRows(features_.rows() - first),
-                                                     residuals_.rightCols(count));
+                                                     residuals_.rightCols(count), window_ - first);
   model_seconds_ += std::chrono::duration<double>(Clock::now() - start).count();
   if (finished < 0) return -1;
   const int j = finished + first;

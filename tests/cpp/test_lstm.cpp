@@ -10,6 +10,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <iterator>
 #include <random>
 #include <thread>
 
@@ -277,7 +278,7 @@ Outputs run_workspace(lbmpc::LstmWorkspace& ws, int count) {
   for (int repeat = 0; repeat < 2; ++repeat) {  // a second horizon starts from zero state again
     Eigen::MatrixXd r = rows;
     for (int stage = 0; stage < count + p - 1; ++stage) {
-      const int l = ws.predict_horizon_stage(stage, count, r, o.horizon);
+      const int l = ws.predict_horizon_stage(stage, count, r, o.horizon, 0);
       if (l >= 0 && l + p < r.rows()) r.row(l + p).head(m.n_out()) = o.horizon.col(l).transpose();
       if (stage == 2) ws.predict_into(rows.topRows(p), o.window);  // between stages: its own state
     }
@@ -325,6 +326,58 @@ TEST_P(LstmThreads, ResultsAreIdenticalWhenTheOtherCoreIsBusy) {
   }
   stop.store(true);
   for (std::thread& t : busy) t.join();
+}
+
+// One horizon over `rows` whose first h rows are history, the "paper" feedback into the later rows; the outputs.
+Eigen::MatrixXd run_horizon(lbmpc::LstmWorkspace& ws, Eigen::MatrixXd rows, int count, int h) {
+  const int p = ws.model().window(), n_out = ws.model().n_out();
+  Eigen::MatrixXd outputs = Eigen::MatrixXd::Constant(n_out, count, std::nan(""));
+  for (int stage = 0; stage < count + p - 1; ++stage) {
+    const int l = ws.predict_horizon_stage(stage, count, rows, outputs, h);
+    EXPECT_EQ(l, stage - p + 1 >= 0 ? stage - p + 1 : -1) << "stage " << stage;
+    if (l >= 0 && l + p < rows.rows()) rows.row(l + p).head(n_out) = outputs.col(l).transpose();
+  }
+  return outputs;
+}
+
+// The kept history, as the controller uses it: every sample's p finished rows are the last sample's moved up by
+// one, the horizon rows after them new; "rti" passes all p with h = p, "step" the last p - 1 with h = p - 1; a
+// second pass of one sample (SQP), and jumps to unrelated rows (a reset). Against a workspace without history, bit
+// for bit, and the history is reused on every horizon that can reuse it.
+TEST_P(LstmThreads, KeptHistoryGivesTheSameOutputs) {
+  const auto [precision, hidden] = GetParam();
+  const auto model = Lstm::random(metadata("paper", 8, 5, hidden, 2), 33, 0.1, precision).model();
+  const int p = 5, count = 7, n_in = model->n_in();
+  const Eigen::MatrixXd first = random_window(40, n_in, 6), second = random_window(40, n_in, 7);
+  // Its first row equals the workspace's initial (unknown) history row: only the validity of the kept windows tells
+  // that window 0 is not kept after a "step" horizon.
+  Eigen::MatrixXd zero_first = random_window(40, n_in, 8);
+  zero_first.row(0).setZero();
+  struct Sample {
+    const Eigen::MatrixXd* trajectory;
+    int k;
+    bool rti;
+  };
+  const Sample samples[] = {{&zero_first, 0, false}, {&zero_first, 0, true},
+                            {&first, 0, true},  {&first, 1, true},   {&first, 1, false}, {&first, 2, false},
+                            {&first, 3, false}, {&first, 4, true},   {&second, 9, false}, {&second, 10, true},
+                            {&second, 11, true}, {&second, 11, false}, {&second, 12, false}};
+  for (const int threads : {1, 2}) {
+    lbmpc::LstmWorkspace kept(model, threads), plain(model, 1);
+    for (std::size_t n = 0; n < std::size(samples); ++n) {
+      const Sample& s = samples[n];
+      // History: trajectory rows k .. k+p-1; horizon rows: new ones for every pass.
+      const int first_row = s.rti ? 0 : 1, h = p - first_row, rows_needed = count + p - 1;
+      Eigen::MatrixXd rows(rows_needed, n_in);
+      rows.topRows(h) = s.trajectory->middleRows(s.k + first_row, h);
+      rows.bottomRows(rows_needed - h) = random_window(rows_needed - h, n_in, 100 + static_cast<unsigned>(n));
+      const Eigen::MatrixXd expected = run_horizon(plain, rows, count, 0);
+      ASSERT_EQ(run_horizon(kept, rows, count, h), expected) << "sample " << n << ", " << threads << " threads";
+    }
+    // Not reused: the first two (nothing kept; window 0 not kept), the first of `first` and the jump.
+    EXPECT_EQ(kept.history_reuses(), static_cast<long>(std::size(samples)) - 4) << threads << " threads";
+    EXPECT_EQ(plain.history_reuses(), 0);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Cases, LstmThreads,

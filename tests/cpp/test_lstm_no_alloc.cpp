@@ -100,7 +100,11 @@ TEST(LstmNoAlloc, HorizonStagesDoNotAllocate) {
       const long before = g_allocations.load();
       Eigen::internal::set_is_malloc_allowed(false);
       for (int k = 0; k < 2; ++k) {
-        for (int stage = 0; stage < count + m.window - 1; ++stage) model.predict_horizon_stage(stage, count, rows, outputs);
+        // k = 0: the history stages run and are kept; k = 1: the same history, moved up by one row (a push).
+        const auto horizon_rows = rows.bottomRows(rows.rows() - k);
+        for (int stage = 0; stage < count + m.window - 1 - k; ++stage) {
+          model.predict_horizon_stage(stage, count - k, horizon_rows, outputs, m.window - 1);
+        }
       }
       Eigen::internal::set_is_malloc_allowed(true);
       EXPECT_EQ(g_allocations.load() - before, 0) << "hidden " << m.hidden << ", threads " << option.threads;

@@ -134,8 +134,15 @@ class LstmWorkspace {
   /// advances one time step through every layer (a wavefront: each weight matrix is read once per stage). Returns
   /// the window that finished (stage - p + 1, its output in outputs.col of it, n_out x count) or -1. count <= the
   /// horizon it was sized for is not required; no checks, no allocation.
+  /// history_rows (0 .. p): rows 0 .. history_rows-1 are finished samples (ResidualModel::predict_horizon_stage).
+  /// The workspace keeps every window's state over the last p of them: if they are the rows of the previous
+  /// horizon's history, or those moved up by one, stages 0 .. history_rows-1 reuse that state (after one stage of
+  /// p columns for the new row) instead of recomputing it; otherwise they run as usual and the state is kept.
+  /// Bit-identical either way (every column's arithmetic is the same); the rows are compared, not trusted.
   int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                            Eigen::Ref<Eigen::MatrixXd> outputs);
+                            Eigen::Ref<Eigen::MatrixXd> outputs, int history_rows);
+  /// Horizons whose history stages were served from the kept state, since construction.
+  long history_reuses() const { return history_reuses_; }
 
  private:
   struct Phase;
@@ -144,6 +151,12 @@ class LstmWorkspace {
   /// The z-scored row `row` of `rows` as floats into input_.
   void normalize_row(const Eigen::Ref<const Eigen::MatrixXd>& rows, int row);
   void head_into(const float* last_hidden, Eigen::Ref<Eigen::VectorXd> out);
+  /// Stage 0 of a horizon with h history rows: whether the kept history serves them (after pushing one new row).
+  bool take_history(const Eigen::Ref<const Eigen::MatrixXd>& rows, int h);
+  /// The kept windows advanced by one finished row (`rows` row `row`), the oldest dropped, a new one started.
+  void push_history(const Eigen::Ref<const Eigen::MatrixXd>& rows, int row);
+  /// Between the horizon slots of stage h - 1 and the kept history: to_slots copies kept -> slots, else back.
+  void copy_history(int h, int count, bool to_slots);
 
   std::shared_ptr<const LstmModel> model_;
   std::unique_ptr<WorkerTeam> team_;  ///< null with one thread
@@ -155,6 +168,16 @@ class LstmWorkspace {
   // The horizon's windows: window l in slot (column) l % p; per layer, hidden states of stage s in [s % 2].
   std::vector<Eigen::MatrixXf> horizon_hidden_[2];  ///< per layer, padded_hidden x p
   std::vector<Eigen::MatrixXf> horizon_cell_;       ///< per layer, padded_hidden x p
+  // The kept history: its p rows (history_rows_, raw, oldest first; entries below history_valid_from_ unknown) and
+  // per layer the state of the window that starts at each of them after the newest one. Entry e (starting at row e)
+  // lives in column (history_base_ + e) % p; hidden states in buffer history_buffer_ (the other one is written by a
+  // push).
+  Eigen::MatrixXd history_rows_;                     ///< p x n_in
+  int history_valid_from_ = 0, history_base_ = 0, history_buffer_ = 0;
+  std::vector<Eigen::MatrixXf> history_hidden_[2];  ///< per layer, padded_hidden x p
+  std::vector<Eigen::MatrixXf> history_cell_;       ///< per layer, padded_hidden x p
+  bool history_taken_ = false;                      ///< this horizon's history stages come from the kept state
+  long history_reuses_ = 0;
   // predict_into's window (its own buffers, so it may run between the stages of a horizon).
   std::vector<Eigen::MatrixXf> window_hidden_;  ///< per layer, padded_hidden x p: the hidden state of each step
   Eigen::VectorXf window_cell_;                 ///< padded_hidden, the cell state of the current layer

@@ -18,8 +18,8 @@ class LstmResidualModel : public ResidualModel {
   }
   /// The LSTM's wavefront: every window that reads row `stage` advances at once.
   int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                            Eigen::Ref<Eigen::MatrixXd> outputs) override {
-    return workspace_.predict_horizon_stage(stage, count, rows, outputs);
+                            Eigen::Ref<Eigen::MatrixXd> outputs, int history_rows) override {
+    return workspace_.predict_horizon_stage(stage, count, rows, outputs, history_rows);
   }
   const LstmWorkspace& workspace() const { return workspace_; }
 

@@ -54,9 +54,11 @@ class ResidualModel {
   /// Stage `stage` (0 .. count+p-2, called in order) of `count` autoregressive windows over `rows` (window l =
   /// rows l .. l+p-1; rows 0 .. stage are final): returns the window that finished, stage - p + 1, with its output
   /// in outputs.col of it (n_out x count), or -1. The default predicts that window with predict_into; a model may
-  /// instead advance every window that reads row `stage` at once (the LSTM's wavefront).
+  /// instead advance every window that reads row `stage` at once (the LSTM's wavefront). history_rows (0 .. p):
+  /// rows 0 .. history_rows-1 are finished samples, which the controller's next horizon passes again moved up by
+  /// one (ResidualPredictor); a model may keep its work on them (the LSTM does) but must give the same outputs.
   virtual int predict_horizon_stage(int stage, int count, const Eigen::Ref<const Eigen::MatrixXd>& rows,
-                                    Eigen::Ref<Eigen::MatrixXd> outputs);
+                                    Eigen::Ref<Eigen::MatrixXd> outputs, int history_rows);
   /// Whether row_jacobian_into gives exact derivatives.
   virtual bool has_row_jacobian() const { return false; }
   /// Derivatives of the prediction of `window` with respect to its last row's state and input: d_x = d dx_{k+1} /
