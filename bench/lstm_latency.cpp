@@ -2,9 +2,11 @@
 //   bytes: every weight a pass must read / the read bandwidth measured on a buffer of the model's size with as many
 //          threads (each reading its share), and
 //   multiply-adds: the pass's multiply-adds / (threads x the float32 FMA rate measured on one core).
-// Passes: one window (predict_into, layer by layer), and one horizon of H windows (the controller's predict_horizon_stage for every
-// stage, the outputs fed back as the "paper" features do). Times are the best and the median of many repetitions
-// (the machine is shared). Prints one JSON object.
+// Passes: one window (predict_into, layer by layer); one horizon of H windows from scratch (predict_horizon_stage for
+// every stage, the outputs fed back as the "paper" features do); and one controller sample ("sample_us"): the same
+// horizon whose finished rows are the last sample's moved up by one, as ResidualPredictor passes them in step mode
+// (history_rows = p - 1: one stage of p columns for the new row, then the stages from the first horizon row on).
+// Times are the best and the median of many repetitions (the machine is shared). Prints one JSON object.
 //
 //   lstm_latency [--horizon H] [--threads LIST] [--precision LIST] [MODEL.safetensors ...]
 //     default: random models (hidden 64 and 512, 2 layers, p = 5, n_in = 10), H = 20, threads 1,2, both precisions
@@ -290,6 +292,26 @@ int main(int argc, char** argv) {
         for (int k = 0; k < 3; ++k) pass();
         const int horizon_repetitions = std::clamp(static_cast<int>(1.0 / (horizon * w.median)), 21, 2000);
         const Timing h = time_calls(pass, horizon_repetitions);
+        // One sample: a trajectory of finished rows that moves up by one per sample, new horizon rows after them.
+        const int history = p - 1, sample_rows = history + horizon;
+        Eigen::MatrixXd trajectory = Eigen::MatrixXd::Random(history + 2 * horizon_repetitions + 8, n_in);
+        Eigen::MatrixXd sample_in(sample_rows, n_in);
+        int shift = 0;
+        const auto sample = [&] {
+          sample_in.topRows(history) = trajectory.middleRows(shift++ % (trajectory.rows() - history), history);
+          sample_in.bottomRows(horizon) = rows.bottomRows(horizon);
+          for (int stage = 0; stage < sample_rows; ++stage) {
+            const int l = ws.predict_horizon_stage(stage, horizon, sample_in, outputs, history);
+            if (l >= 0 && l + p < sample_in.rows()) sample_in.row(l + p).head(n_out) = outputs.col(l).transpose();
+          }
+        };
+        for (int k = 0; k < 3; ++k) sample();
+        const long reuses_before = ws.history_reuses();
+        const Timing sa = time_calls(sample, horizon_repetitions);
+        if (ws.history_reuses() == reuses_before) {
+          std::fprintf(stderr, "lstm_latency: the sample pass did not reuse the kept history\n");
+          return 1;
+        }
         // Bounds: a window reads each W_ih once and each W_hh p - 1 times (zero first state), a horizon stage every
         // weight once; multiply-adds at the FMA rate of every thread.
         const double recurrent_bytes = static_cast<double>(model->recurrent_weight_bytes());
@@ -298,6 +320,8 @@ int main(int argc, char** argv) {
         const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / (threads * fma_rate);
         const double horizon_mac_bound =
             static_cast<double>(model->horizon_multiply_adds(horizon)) / (threads * fma_rate);
+        const double sample_mac_bound =
+            static_cast<double>(model->horizon_multiply_adds(horizon, history)) / (threads * fma_rate);
         std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
                     "\"precision\": \"%s\", \"threads\": %d, \"weight_bytes\": %.0f, \"bandwidth_GBps\": %.1f,\n",
                     first_run ? "" : ",\n", names[m].c_str(), model->hidden(), model->layers(), p, n_in,
@@ -305,9 +329,12 @@ int main(int argc, char** argv) {
         std::printf("     \"window_us\": {\"best\": %.1f, \"median\": %.1f, \"bytes_bound\": %.1f, \"mac_bound\": %.1f},\n",
                     w.best * 1e6, w.median * 1e6, window_bytes_bound * 1e6, window_mac_bound * 1e6);
         std::printf("     \"horizon_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"bytes_bound\": %.0f, "
-                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"checksum\": %.6g}}",
+                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"checksum\": %.6g},\n",
                     h.best * 1e6, h.median * 1e6, h.p90 * 1e6, horizon_bytes_bound * 1e6, horizon_mac_bound * 1e6,
                     h.median / horizon_mac_bound, outputs.sum() + out.sum());
+        std::printf("     \"sample_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"mac_bound\": %.0f, "
+                    "\"median_over_mac_bound\": %.2f}}",
+                    sa.best * 1e6, sa.median * 1e6, sa.p90 * 1e6, sample_mac_bound * 1e6, sa.median / sample_mac_bound);
         std::fflush(stdout);
         first_run = false;
       }

@@ -114,17 +114,20 @@ std::int64_t LstmModel::recurrent_weight_bytes() const {
   return bytes;
 }
 
-std::int64_t LstmModel::horizon_multiply_adds(int count) const {
-  const std::int64_t h4 = 4 * static_cast<std::int64_t>(meta_.hidden), p = meta_.window;
-  const std::int64_t stages = count + p - 1;
-  std::int64_t total = 0;
-  for (int l = 0; l < meta_.layers; ++l) {
-    // Layer 0 projects each row once per stage; a later layer projects each window's input at each of its p steps;
-    // the recurrent product runs at the p - 1 steps after the first (zero hidden state).
-    const std::int64_t input = l == 0 ? stages * h4 * meta_.n_in : count * p * h4 * meta_.hidden;
-    total += input + count * (p - 1) * h4 * meta_.hidden;
+std::int64_t LstmModel::horizon_multiply_adds(int count, int history_rows) const {
+  const std::int64_t h4 = 4 * static_cast<std::int64_t>(meta_.hidden), layers = meta_.layers;
+  const int p = meta_.window;
+  // A stage of `columns` windows, `recurrent` of them past their first step: layer 0 projects the stage's row once,
+  // a later layer each window's input; the recurrent product skips the zero first hidden state.
+  const auto stage = [&](std::int64_t columns, std::int64_t recurrent) {
+    return h4 * meta_.n_in + (layers - 1) * columns * h4 * meta_.hidden + layers * recurrent * h4 * meta_.hidden;
+  };
+  std::int64_t total = history_rows > 0 ? stage(p, p - 1) : 0;  // the kept windows advanced by the new row
+  for (int s = history_rows; s < count + p - 1; ++s) {
+    const int columns = std::min(count - 1, s) - std::max(0, s - p + 1) + 1;
+    total += stage(columns, columns - (s < count ? 1 : 0));
   }
-  return total + count * static_cast<std::int64_t>(meta_.n_out) * meta_.hidden;
+  return total + count * static_cast<std::int64_t>(meta_.n_out) * meta_.hidden;  // the head of every window
 }
 
 LstmParameters LstmModel::parameters() const {

@@ -328,6 +328,21 @@ TEST_P(LstmThreads, ResultsAreIdenticalWhenTheOtherCoreIsBusy) {
   for (std::thread& t : busy) t.join();
 }
 
+// The multiply-adds of a horizon, from the equations: from scratch, every window does p steps, the first without
+// the recurrent product, layer 0 projects each of the count + p - 1 rows once; with the kept history (here p = 3,
+// count = 4, history 2), one stage of 3 windows (2 past their first step), then stages 2 .. 5 with 3, 3, 2, 1
+// windows of which 2, 2, 2, 1 past their first step.
+TEST(Lstm, HorizonMultiplyAddsCountTheWavefront) {
+  const auto model = Lstm::random(metadata("paper", 8, 3, 16, 2), 1).model();
+  const std::int64_t h4 = 4 * 16, n_in = model->n_in(), heads = 4 * 8 * 16;
+  // One row through layer 0's W_ih; one column through a 16-deep matrix.
+  const std::int64_t row = h4 * n_in, step = h4 * 16;
+  EXPECT_EQ(model->horizon_multiply_adds(4), 6 * row + 4 * 3 * step + 2 * 4 * 2 * step + heads);
+  const std::int64_t push = row + 3 * step + 2 * 2 * step;
+  const std::int64_t stages = 4 * row + (3 + 3 + 2 + 1) * step + 2 * (2 + 2 + 2 + 1) * step;
+  EXPECT_EQ(model->horizon_multiply_adds(4, 2), push + stages + heads);
+}
+
 // One horizon over `rows` whose first h rows are history, the "paper" feedback into the later rows; the outputs.
 Eigen::MatrixXd run_horizon(lbmpc::LstmWorkspace& ws, Eigen::MatrixXd rows, int count, int h) {
   const int p = ws.model().window(), n_out = ws.model().n_out();

@@ -86,8 +86,10 @@ class LstmModel {
   std::int64_t weight_bytes() const;
   /// Bytes of the recurrent matrices W_hh alone [bytes].
   std::int64_t recurrent_weight_bytes() const;
-  /// Multiply-adds of `count` autoregressive windows (the wavefront, no work for the zero first hidden state).
-  std::int64_t horizon_multiply_adds(int count) const;
+  /// Multiply-adds of `count` autoregressive windows (the wavefront, no work for the zero first hidden state), from
+  /// scratch, or with `history_rows` > 0 from the kept history moved up by one (LstmWorkspace::predict_horizon_stage:
+  /// one stage of p columns, then the stages from history_rows on).
+  std::int64_t horizon_multiply_adds(int count, int history_rows = 0) const;
   /// The weights in PyTorch's layout, exact for float32; std::logic_error for a reduced precision (its rounded
   /// weights are not the file's).
   LstmParameters parameters() const;
