@@ -268,7 +268,6 @@ void Controller::prepare_about(const Eigen::Ref<const Eigen::VectorXd>* measured
   }
   lin_.states.col(0) = linearization_nominal_;
   if (predictor_) {
-    predictor_->begin_sample();
     predictor_->clear_model_seconds();
     if (measured) {
       if (has_previous_) {

@@ -2,9 +2,6 @@
 
 #include <chrono>
 #include <cmath>
-#if defined(__AVX__)
-#include <immintrin.h>
-#endif
 #include <stdexcept>
 #include <string>
 
@@ -45,16 +42,6 @@ ResidualPredictor::ResidualPredictor(std::unique_ptr<ResidualModel> model, int n
   window_ = info.window;
   features_ = Eigen::MatrixXd::Zero(window_ + horizon, info.n_in);
   residuals_ = Eigen::MatrixXd::Zero(nx, horizon + 1);
-}
-
-void ResidualPredictor::begin_sample() {
-#if defined(__AVX__)
-  // Clears the upper halves of the vector registers. Measured here (GCC 12, -march=native, glibc 2.36): without
-  // it, with a residual model in the loop, the controller's reference IK that follows (glibc's SSE-encoded atan2
-  // and round) took about 2.8 us per call instead of 0.2 us (55 us per step at H = 20). Which code leaves the
-  // upper state dirty is not identified.
-  _mm256_zeroupper();
-#endif
 }
 
 void ResidualPredictor::reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev) {

@@ -29,8 +29,6 @@ class ResidualPredictor {
   bool has_row_jacobian() const { return model_->has_row_jacobian(); }
   const ResidualModelInfo& model_info() const { return model_->info(); }
 
-  /// Called at the start of every sample, before the controller's reference (see the implementation).
-  void begin_sample();
   /// Every row becomes the rest row [x0, 0, u_prev]; sample 0's residual is known (zero).
   void reset(const Eigen::Ref<const Eigen::VectorXd>& x0, const Eigen::Ref<const Eigen::VectorXd>& u_prev);
   /// Sample k's state x_k and residual dx_k are measured (its row holds them): the horizon runs windows 1..H.
