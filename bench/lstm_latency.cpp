@@ -8,6 +8,8 @@
 // (history_rows = p - 1: one stage of p columns for the new row, then the stages from the first horizon row on).
 // Times are the best and the median of many repetitions (the machine is shared). Prints one JSON object.
 //
+// Before the passes, the gate kernel alone on one matrix, per column count (gate_kernel_peak_fraction).
+//
 //   lstm_latency [--horizon H] [--threads LIST] [--precision LIST] [MODEL.safetensors ...]
 //     default: random models (hidden 64 and 512, 2 layers, p = 5, n_in = 10), H = 20, threads 1,2, both precisions
 #include <Eigen/Core>
@@ -22,6 +24,7 @@
 #include <vector>
 
 #include "lbmpc/lstm.hpp"
+#include "lbmpc/lstm_kernels.hpp"
 #include "lbmpc/worker_team.hpp"
 
 #if defined(__AVX2__)
@@ -261,7 +264,29 @@ int main(int argc, char** argv) {
     }
     std::printf("}");
   }
-  std::printf("}},\n  \"horizon\": %d,\n  \"runs\": [\n", horizon);
+  std::printf("}},\n");
+  // The gate kernel alone (one thread): W x for 1 .. 5 columns over one 2048 x 512 gate matrix (a 512-unit layer's
+  // W_hh), as a fraction of the FMA peak of one core.
+  std::printf("  \"gate_kernel_peak_fraction\": {\"matrix\": \"2048 x 512\"");
+  for (const lbmpc::LstmPrecision precision : precisions) {
+    const int units = 512, depth = 512;
+    const Eigen::MatrixXf w = Eigen::MatrixXf::Random(4 * units, depth);
+    const lbmpc::lstm_kernels::GatePanels panels(w, units, units, precision);
+    const Eigen::MatrixXf x = Eigen::MatrixXf::Random(depth, 5);
+    Eigen::MatrixXf gates = Eigen::MatrixXf::Zero(4 * units, 5);
+    const float* columns[5];
+    for (int c = 0; c < 5; ++c) columns[c] = x.col(c).data();
+    std::printf(", \"%s\": [", lbmpc::precision_name(precision));
+    for (int n = 1; n <= 5; ++n) {
+      const auto product = [&] { panels.accumulate(0, units / kPacket, columns, n, gates.data(), gates.rows()); };
+      for (int k = 0; k < 20; ++k) product();
+      const double seconds = time_calls(product, 301).median;
+      std::printf("%s%.2f", n > 1 ? ", " : "", 4.0 * units * depth * n / seconds / fma_rate);
+    }
+    std::printf("]");
+    if (!gates.allFinite()) return 1;
+  }
+  std::printf("},\n  \"horizon\": %d,\n  \"runs\": [\n", horizon);
 
   bool first_run = true;
   for (std::size_t m = 0; m < parameters.size(); ++m) {
@@ -320,6 +345,7 @@ int main(int argc, char** argv) {
         const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / (threads * fma_rate);
         const double horizon_mac_bound =
             static_cast<double>(model->horizon_multiply_adds(horizon)) / (threads * fma_rate);
+        const double sample_bytes_bound = (1 + horizon + p - 1 - history) * bytes / bandwidth;  // push + stages
         const double sample_mac_bound =
             static_cast<double>(model->horizon_multiply_adds(horizon, history)) / (threads * fma_rate);
         std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
@@ -332,9 +358,10 @@ int main(int argc, char** argv) {
                     "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"checksum\": %.6g},\n",
                     h.best * 1e6, h.median * 1e6, h.p90 * 1e6, horizon_bytes_bound * 1e6, horizon_mac_bound * 1e6,
                     h.median / horizon_mac_bound, outputs.sum() + out.sum());
-        std::printf("     \"sample_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"mac_bound\": %.0f, "
-                    "\"median_over_mac_bound\": %.2f}}",
-                    sa.best * 1e6, sa.median * 1e6, sa.p90 * 1e6, sample_mac_bound * 1e6, sa.median / sample_mac_bound);
+        std::printf("     \"sample_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"bytes_bound\": %.0f, "
+                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f}}",
+                    sa.best * 1e6, sa.median * 1e6, sa.p90 * 1e6, sample_bytes_bound * 1e6, sample_mac_bound * 1e6,
+                    sa.median / sample_mac_bound);
         std::fflush(stdout);
         first_run = false;
       }
