@@ -333,7 +333,7 @@ int main(int argc, char** argv) {
         for (int k = 0; k < 3; ++k) sample();
         const long reuses_before = ws.history_reuses();
         const Timing sa = time_calls(sample, horizon_repetitions);
-        if (ws.history_reuses() == reuses_before) {
+        if (history > 0 && ws.history_reuses() == reuses_before) {
           std::fprintf(stderr, "lstm_latency: the sample pass did not reuse the kept history\n");
           return 1;
         }
