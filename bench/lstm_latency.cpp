@@ -1,7 +1,8 @@
 // Latency of the residual LSTM per precision and thread count, against the two bounds of this machine:
 //   bytes: every weight a pass must read / the read bandwidth measured on a buffer of the model's size with as many
 //          threads (each reading its share), and
-//   multiply-adds: the pass's multiply-adds / (threads x the float32 FMA rate measured on one core).
+//   multiply-adds: the pass's multiply-adds / (threads x the float32 FMA rate per core measured with as many cores
+//          running it at once).
 // Passes: one window (predict_into, layer by layer); one horizon of H windows from scratch (predict_horizon_stage for
 // every stage, the outputs fed back as the "paper" features do); and one controller sample ("sample_us"): the same
 // horizon whose finished rows are the last sample's moved up by one, as ResidualPredictor passes them in step mode
@@ -236,11 +237,15 @@ int main(int argc, char** argv) {
   const double hz = clock_hz();
   FmaWork fma;
   fma.iterations = 2'000'000;
-  double fma_rate = 0.0;
-  {
-    lbmpc::WorkerTeam one(1);
-    fma_rate = 12.0 * kPacket * fma.iterations / best_parallel_seconds(one, &fma_work, &fma, 15);
+  // Per core, with 1 .. max_threads cores running it at once (two busy cores run at a lower clock than one): the
+  // MAC bound of a pass on T threads uses the rate with T busy.
+  std::vector<double> fma_rate_busy(static_cast<std::size_t>(max_threads) + 1, 0.0);
+  for (int t = 1; t <= max_threads; ++t) {
+    lbmpc::WorkerTeam team(t);
+    fma_rate_busy[static_cast<std::size_t>(t)] =
+        12.0 * kPacket * fma.iterations / best_parallel_seconds(team, &fma_work, &fma, 15);
   }
+  const double fma_rate = fma_rate_busy[1];
   double int8_rate = 0.0;
 #if defined(__AVX2__)
   {
@@ -253,6 +258,11 @@ int main(int argc, char** argv) {
   std::printf("{\n  \"machine\": {\"clock_GHz\": %.2f, \"simd_floats\": %d, \"fma_GMACps_per_core\": %.1f, "
               "\"fma_per_cycle\": %.2f, \"int8_dot_GMACps_per_core\": %.1f,\n",
               hz / 1e9, kPacket, fma_rate / 1e9, fma_rate / hz / kPacket, int8_rate / 1e9);
+  std::printf("    \"fma_GMACps_per_core_all_busy\": {");
+  for (int t = 1; t <= max_threads; ++t) {
+    std::printf("%s\"%d threads\": %.1f", t > 1 ? ", " : "", t, fma_rate_busy[static_cast<std::size_t>(t)] / 1e9);
+  }
+  std::printf("},\n");
   std::printf("    \"read_GBps\": {");
   const std::vector<std::size_t> sizes = {std::size_t{256} << 10, std::size_t{2} << 20, std::size_t{6} << 20,
                                           std::size_t{64} << 20};
@@ -342,12 +352,13 @@ int main(int argc, char** argv) {
         const double recurrent_bytes = static_cast<double>(model->recurrent_weight_bytes());
         const double window_bytes_bound = (bytes + (p - 2) * recurrent_bytes) / bandwidth;
         const double horizon_bytes_bound = (p - 1 + horizon) * bytes / bandwidth;
-        const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / (threads * fma_rate);
+        const double core_rate = threads * fma_rate_busy[static_cast<std::size_t>(threads)];
+        const double window_mac_bound = static_cast<double>(model->horizon_multiply_adds(1)) / core_rate;
         const double horizon_mac_bound =
-            static_cast<double>(model->horizon_multiply_adds(horizon)) / (threads * fma_rate);
+            static_cast<double>(model->horizon_multiply_adds(horizon)) / core_rate;
         const double sample_bytes_bound = (1 + horizon + p - 1 - history) * bytes / bandwidth;  // push + stages
         const double sample_mac_bound =
-            static_cast<double>(model->horizon_multiply_adds(horizon, history)) / (threads * fma_rate);
+            static_cast<double>(model->horizon_multiply_adds(horizon, history)) / core_rate;
         std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
                     "\"precision\": \"%s\", \"threads\": %d, \"weight_bytes\": %.0f, \"bandwidth_GBps\": %.1f,\n",
                     first_run ? "" : ",\n", names[m].c_str(), model->hidden(), model->layers(), p, n_in,
