@@ -80,8 +80,10 @@ void accumulate_columns(const Weight* panels, Index panel_values, Index depth, c
 #if defined(__AVX2__) && defined(EIGEN_VECTORIZE_AVX) && !defined(EIGEN_VECTORIZE_AVX512)
 // Three or four columns on AVX2. One panel gives them 6 or 8 accumulators, too few to cover the FMA latency, and two
 // panels need more than the 16 registers; so these take three half panels (8 of a panel column's 16 values, one
-// packet) at once: 9 or 12 accumulators, 3 weight packets and one broadcast. Measured on the 2 x 512 layers (Zen 2,
-// bfloat16): 0.95 of the FMA peak for four columns against 0.75 with one panel, 0.73 against 0.58 for three.
+// packet) at once: 9 or 12 accumulators, 3 weight packets and one broadcast. Measured on a 2048 x 512 matrix (Zen 2,
+// bfloat16, lstm_latency's gate_kernel_peak_fraction): 0.92-0.94 of the FMA peak for four columns against 0.75 with
+// one panel, 0.73 against 0.58 for three.
+
 // Half `half` (0, 1) of a panel column as one packet, and where its lanes live among the panel's 2P output rows:
 // float32 keeps rows in order (lanes = rows 8 half .. 8 half + 7); bfloat16 is stored for the unpack of
 // load_bfloat16_pair (storage_row), so its lanes 0-3 are rows 4 half .. 4 half + 3, lanes 4-7 rows 8 + 4 half ...
@@ -151,6 +153,20 @@ void accumulate_in_halves(const Weight* panels, Index panel_values, int count, I
   }
   for (; q < 2 * count; ++q) accumulate_halves<Weight, Columns, 1>(panels, panel_values, q, depth, x, out, out_stride);
 }
+
+// Three or four columns in half panels; false (nothing done) for other column counts.
+template <typename Weight>
+bool accumulate_three_or_four(const Weight* panels, Index panel_values, int count, Index depth, const float* const* x,
+                              int columns, float* out, Index out_stride) {
+  if (columns == 3) accumulate_in_halves<Weight, 3>(panels, panel_values, count, depth, x, out, out_stride);
+  if (columns == 4) accumulate_in_halves<Weight, 4>(panels, panel_values, count, depth, x, out, out_stride);
+  return columns == 3 || columns == 4;
+}
+#else
+template <typename Weight>
+bool accumulate_three_or_four(const Weight*, Index, int, Index, const float* const*, int, float*, Index) {
+  return false;  // one panel at a time (accumulate_dispatch)
+}
 #endif
 
 // accumulate_columns for one panel with Columns = columns (1 .. MaxColumns), chosen at run time.
@@ -175,13 +191,7 @@ void accumulate_panels(const void* first_panel, Index panel_values, int count, I
     const float* const* xc = x + c0;
     float* o = out + c0 * out_stride;
     int r = 0;
-#if defined(__AVX2__) && defined(EIGEN_VECTORIZE_AVX) && !defined(EIGEN_VECTORIZE_AVX512)
-    if (n == 3 || n == 4) {
-      if (n == 3) accumulate_in_halves<Weight, 3>(w, panel_values, count, depth, xc, o, out_stride);
-      if (n == 4) accumulate_in_halves<Weight, 4>(w, panel_values, count, depth, xc, o, out_stride);
-      continue;
-    }
-#endif
+    if (accumulate_three_or_four(w, panel_values, count, depth, xc, n, o, out_stride)) continue;
     if (n == 1) {
       for (; r + 4 <= count; r += 4) {
         accumulate_columns<Weight, 1, 4>(w + r * panel_values, panel_values, depth, xc, o + r * kPanelRows, out_stride);
