@@ -9,7 +9,10 @@
 // (history_rows = p - 1: one stage of p columns for the new row, then the stages from the first horizon row on).
 // Times are the best and the median of many repetitions (the machine is shared). Prints one JSON object.
 //
-// Before the passes, the gate kernel alone on one matrix, per column count (gate_kernel_peak_fraction).
+// With the sample, its gate products alone ("gate_products_alone", best time): its kernel calls back to back on as
+// many threads, each its share of the units, without cell updates, barriers or anything else; the sample can take
+// no less with these kernels. Before the passes, the gate kernel alone on one matrix, per column count
+// (gate_kernel_peak_fraction).
 //
 //   lstm_latency [--horizon H] [--threads LIST] [--precision LIST] [MODEL.safetensors ...]
 //     default: random models (hidden 64 and 512, 2 layers, p = 5, n_in = 10), H = 20, threads 1,2, both precisions
@@ -20,6 +23,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -176,6 +180,55 @@ std::vector<std::string> split(const std::string& list) {
   std::stringstream s(list);
   for (std::string item; std::getline(s, item, ',');) items.push_back(item);
   return items;
+}
+
+// The gate products of one pass alone: every stage's W x of every layer (horizon_stages: layer 0 projects the
+// stage's row once, a later layer each window's input; the recurrent products) with the model's weights in
+// `precision`, on `team`'s threads, each its share of the unit groups as LstmWorkspace splits them, all stages back
+// to back: no cell updates, no barriers, nothing else. Best wall time of `repetitions` [s].
+struct GateProducts {
+  std::vector<lbmpc::lstm_kernels::GatePanels> input, recurrent;
+  std::vector<lbmpc::LstmModel::HorizonStage> stages;
+  Eigen::MatrixXf x;
+  std::vector<const float*> columns;
+  std::vector<Eigen::MatrixXf> gates;  // one per thread
+  int groups = 0, share = 0;           // unit groups, groups per thread
+};
+void gate_products_work(void* context, int part) {
+  GateProducts& g = *static_cast<GateProducts*>(context);
+  const int first = part * g.share, count = std::min(g.groups, first + g.share) - first;
+  if (count <= 0) return;
+  Eigen::MatrixXf& gates = g.gates[static_cast<std::size_t>(part)];
+  float* out = gates.data() + static_cast<Eigen::Index>(first) * 4 * kPacket;
+  for (const lbmpc::LstmModel::HorizonStage& s : g.stages) {
+    for (std::size_t l = 0; l < g.input.size(); ++l) {
+      g.input[l].accumulate(first, count, g.columns.data(), l == 0 ? 1 : s.columns, out, gates.rows());
+      if (s.recurrent > 0) g.recurrent[l].accumulate(first, count, g.columns.data(), s.recurrent, out, gates.rows());
+    }
+  }
+}
+double gate_products_seconds(lbmpc::WorkerTeam& team, const lbmpc::LstmParameters& parameters,
+                             lbmpc::LstmPrecision precision, std::vector<lbmpc::LstmModel::HorizonStage> stages,
+                             int repetitions) {
+  GateProducts g;
+  const int hidden = parameters.meta.hidden, padded = (hidden + kPacket - 1) / kPacket * kPacket;
+  for (std::size_t l = 0; l < parameters.weight_ih.size(); ++l) {
+    g.input.emplace_back(parameters.weight_ih[l], hidden, padded, precision);
+    g.recurrent.emplace_back(parameters.weight_hh[l], hidden, padded, precision);
+  }
+  g.stages = std::move(stages);
+  const int window = parameters.meta.window;  // at most p windows per stage
+  g.x = Eigen::MatrixXf::Random(std::max(hidden, parameters.meta.n_in), window) * 1e-3f;
+  for (int c = 0; c < window; ++c) g.columns.push_back(g.x.col(c).data());
+  g.gates.assign(static_cast<std::size_t>(team.threads()), Eigen::MatrixXf::Zero(4 * padded, window));
+  g.groups = padded / kPacket;
+  g.share = (g.groups + team.threads() - 1) / team.threads();
+  for (int k = 0; k < 3; ++k) team.run(&gate_products_work, &g, team.threads());
+  const double seconds = best_parallel_seconds(team, &gate_products_work, &g, repetitions);
+  for (const Eigen::MatrixXf& gates : g.gates) {
+    if (!gates.allFinite()) throw std::runtime_error("lstm_latency: the gate products are not finite");
+  }
+  return seconds;
 }
 
 }  // namespace
@@ -359,6 +412,9 @@ int main(int argc, char** argv) {
         const double sample_bytes_bound = (1 + horizon + p - 1 - history) * bytes / bandwidth;  // push + stages
         const double sample_mac_bound =
             static_cast<double>(model->horizon_multiply_adds(horizon, history)) / core_rate;
+        lbmpc::WorkerTeam product_team(threads);
+        const double sample_gate_products = gate_products_seconds(
+            product_team, parameters[m], precision, model->horizon_stages(horizon, history), horizon_repetitions);
         std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
                     "\"precision\": \"%s\", \"threads\": %d, \"weight_bytes\": %.0f, \"bandwidth_GBps\": %.1f,\n",
                     first_run ? "" : ",\n", names[m].c_str(), model->hidden(), model->layers(), p, n_in,
@@ -370,9 +426,10 @@ int main(int argc, char** argv) {
                     h.best * 1e6, h.median * 1e6, h.p90 * 1e6, horizon_bytes_bound * 1e6, horizon_mac_bound * 1e6,
                     h.median / horizon_mac_bound, outputs.sum() + out.sum());
         std::printf("     \"sample_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"bytes_bound\": %.0f, "
-                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f}}",
+                    "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"gate_products_alone\": %.0f, "
+                    "\"gate_products_alone_over_mac_bound\": %.2f}}",
                     sa.best * 1e6, sa.median * 1e6, sa.p90 * 1e6, sample_bytes_bound * 1e6, sample_mac_bound * 1e6,
-                    sa.median / sample_mac_bound);
+                    sa.median / sample_mac_bound, sample_gate_products * 1e6, sample_gate_products / sample_mac_bound);
         std::fflush(stdout);
         first_run = false;
       }

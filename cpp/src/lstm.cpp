@@ -114,18 +114,24 @@ std::int64_t LstmModel::recurrent_weight_bytes() const {
   return bytes;
 }
 
-std::int64_t LstmModel::horizon_multiply_adds(int count, int history_rows) const {
-  const std::int64_t h4 = 4 * static_cast<std::int64_t>(meta_.hidden), layers = meta_.layers;
+std::vector<LstmModel::HorizonStage> LstmModel::horizon_stages(int count, int history_rows) const {
   const int p = meta_.window;
-  // A stage of `columns` windows, `recurrent` of them past their first step: layer 0 projects the stage's row once,
-  // a later layer each window's input; the recurrent product skips the zero first hidden state.
-  const auto stage = [&](std::int64_t columns, std::int64_t recurrent) {
-    return h4 * meta_.n_in + (layers - 1) * columns * h4 * meta_.hidden + layers * recurrent * h4 * meta_.hidden;
-  };
-  std::int64_t total = history_rows > 0 ? stage(p, p - 1) : 0;  // the kept windows advanced by the new row
+  std::vector<HorizonStage> stages;
+  if (history_rows > 0) stages.push_back({p, p - 1});  // the kept windows advanced by the new row
   for (int s = history_rows; s < count + p - 1; ++s) {
     const int columns = std::min(count - 1, s) - std::max(0, s - p + 1) + 1;
-    total += stage(columns, columns - (s < count ? 1 : 0));
+    stages.push_back({columns, columns - (s < count ? 1 : 0)});
+  }
+  return stages;
+}
+
+std::int64_t LstmModel::horizon_multiply_adds(int count, int history_rows) const {
+  const std::int64_t h4 = 4 * static_cast<std::int64_t>(meta_.hidden), layers = meta_.layers;
+  // Layer 0 projects the stage's row once, a later layer each window's input; the recurrent products skip the zero
+  // first hidden state.
+  std::int64_t total = 0;
+  for (const HorizonStage& s : horizon_stages(count, history_rows)) {
+    total += h4 * meta_.n_in + (layers - 1) * s.columns * h4 * meta_.hidden + layers * s.recurrent * h4 * meta_.hidden;
   }
   return total + count * static_cast<std::int64_t>(meta_.n_out) * meta_.hidden;  // the head of every window
 }

@@ -13,6 +13,8 @@
 #include <iterator>
 #include <random>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include "lbmpc/lstm.hpp"
 #include "lbmpc/lstm_residual_model.hpp"
@@ -341,6 +343,15 @@ TEST(Lstm, HorizonMultiplyAddsCountTheWavefront) {
   const std::int64_t push = row + 3 * step + 2 * 2 * step;
   const std::int64_t stages = 4 * row + (3 + 3 + 2 + 1) * step + 2 * (2 + 2 + 2 + 1) * step;
   EXPECT_EQ(model->horizon_multiply_adds(4, 2), push + stages + heads);
+  // The same stages as (columns, recurrent) pairs.
+  const auto pairs = [](const std::vector<lbmpc::LstmModel::HorizonStage>& list) {
+    std::vector<std::pair<int, int>> out;
+    for (const auto& s : list) out.emplace_back(s.columns, s.recurrent);
+    return out;
+  };
+  using Pairs = std::vector<std::pair<int, int>>;
+  EXPECT_EQ(pairs(model->horizon_stages(4)), (Pairs{{1, 0}, {2, 1}, {3, 2}, {3, 2}, {2, 2}, {1, 1}}));
+  EXPECT_EQ(pairs(model->horizon_stages(4, 2)), (Pairs{{3, 2}, {3, 2}, {3, 2}, {2, 2}, {1, 1}}));
 }
 
 // One horizon over `rows` whose first h rows are history, the "paper" feedback into the later rows; the outputs.

@@ -86,9 +86,16 @@ class LstmModel {
   std::int64_t weight_bytes() const;
   /// Bytes of the recurrent matrices W_hh alone [bytes].
   std::int64_t recurrent_weight_bytes() const;
-  /// Multiply-adds of `count` autoregressive windows (the wavefront, no work for the zero first hidden state), from
-  /// scratch, or with `history_rows` > 0 from the kept history moved up by one (LstmWorkspace::predict_horizon_stage:
-  /// one stage of p columns, then the stages from history_rows on).
+  /// One wavefront stage: `columns` windows read the stage's row, `recurrent` of them past their first step (the
+  /// newest starts at zero state, so its recurrent product is skipped).
+  struct HorizonStage {
+    int columns = 0, recurrent = 0;
+  };
+  /// The stages that do work for `count` autoregressive windows (LstmWorkspace::predict_horizon_stage), from scratch,
+  /// or with `history_rows` > 0 from the kept history moved up by one: one stage of p columns for the new row, then
+  /// the stages from history_rows on.
+  std::vector<HorizonStage> horizon_stages(int count, int history_rows = 0) const;
+  /// Multiply-adds of horizon_stages(count, history_rows) and the head of every window.
   std::int64_t horizon_multiply_adds(int count, int history_rows = 0) const;
   /// The weights in PyTorch's layout, exact for float32; std::logic_error for a reduced precision (its rounded
   /// weights are not the file's).
