@@ -9,10 +9,10 @@
 // (history_rows = p - 1: one stage of p columns for the new row, then the stages from the first horizon row on).
 // Times are the best and the median of many repetitions (the machine is shared). Prints one JSON object.
 //
-// With the sample, its gate products alone ("gate_products_alone", best time): its kernel calls back to back on as
-// many threads, each its share of the units, without cell updates, barriers or anything else; the sample can take
-// no less with these kernels. Before the passes, the gate kernel alone on one matrix, per column count
-// (gate_kernel_peak_fraction).
+// With the sample, two replays of it on as many threads, each its share of the units, all stages back to back with
+// no barrier (best times): its gate products alone ("gate_products_alone": the sample can take no less with these
+// kernels) and its phases without their barriers ("without_barriers": bias copies, gate products and cell updates).
+// Before the passes, the gate kernel alone on one matrix, per column count (gate_kernel_peak_fraction).
 //
 //   lstm_latency [--horizon H] [--threads LIST] [--precision LIST] [MODEL.safetensors ...]
 //     default: random models (hidden 64 and 512, 2 layers, p = 5, n_in = 10), H = 20, threads 1,2, both precisions
@@ -182,51 +182,81 @@ std::vector<std::string> split(const std::string& list) {
   return items;
 }
 
-// The gate products of one pass alone: every stage's W x of every layer (horizon_stages: layer 0 projects the
-// stage's row once, a later layer each window's input; the recurrent products) with the model's weights in
-// `precision`, on `team`'s threads, each its share of the unit groups as LstmWorkspace splits them, all stages back
-// to back: no cell updates, no barriers, nothing else. Best wall time of `repetitions` [s].
-struct GateProducts {
+// One pass's phases replayed without their synchronization: every stage's work of every layer (horizon_stages:
+// layer 0 projects the stage's row once, a later layer each window's input; the recurrent products) with the
+// model's weights in `precision`, on `team`'s threads, each its share of the unit groups as LstmWorkspace splits
+// them, all stages back to back with no barrier between them. `with_cells`: also the bias copies and cell updates of
+// LstmWorkspace's phases (so only the barriers, the heads and the row normalization are missing); otherwise the
+// gate products alone. Best wall time of `repetitions` [s].
+struct Replay {
   std::vector<lbmpc::lstm_kernels::GatePanels> input, recurrent;
   std::vector<lbmpc::LstmModel::HorizonStage> stages;
+  bool with_cells = false;
   Eigen::MatrixXf x;
   std::vector<const float*> columns;
-  std::vector<Eigen::MatrixXf> gates;  // one per thread
-  int groups = 0, share = 0;           // unit groups, groups per thread
+  Eigen::VectorXf bias;
+  std::vector<Eigen::MatrixXf> gates, cell, hidden;  // one each per thread
+  int groups = 0, share = 0;                         // unit groups, groups per thread
 };
-void gate_products_work(void* context, int part) {
-  GateProducts& g = *static_cast<GateProducts*>(context);
+void replay_work(void* context, int part) {
+  using lbmpc::lstm_kernels::update_cell;
+  Replay& g = *static_cast<Replay*>(context);
   const int first = part * g.share, count = std::min(g.groups, first + g.share) - first;
   if (count <= 0) return;
-  Eigen::MatrixXf& gates = g.gates[static_cast<std::size_t>(part)];
-  float* out = gates.data() + static_cast<Eigen::Index>(first) * 4 * kPacket;
+  const auto t = static_cast<std::size_t>(part);
+  Eigen::MatrixXf& gates = g.gates[t];
+  constexpr int group_rows = 4 * kPacket;
+  const int rows = count * group_rows;
+  float* out = gates.data() + static_cast<Eigen::Index>(first) * group_rows;
   for (const lbmpc::LstmModel::HorizonStage& s : g.stages) {
     for (std::size_t l = 0; l < g.input.size(); ++l) {
-      g.input[l].accumulate(first, count, g.columns.data(), l == 0 ? 1 : s.columns, out, gates.rows());
+      const int projected = l == 0 ? 1 : s.columns;
+      if (g.with_cells) {
+        for (int c = 0; c < projected; ++c) {
+          std::copy_n(g.bias.data() + first * group_rows, rows, out + c * gates.rows());
+        }
+      }
+      g.input[l].accumulate(first, count, g.columns.data(), projected, out, gates.rows());
+      if (g.with_cells) {
+        for (int c = projected; c < s.columns; ++c) std::copy_n(out, rows, out + c * gates.rows());
+      }
       if (s.recurrent > 0) g.recurrent[l].accumulate(first, count, g.columns.data(), s.recurrent, out, gates.rows());
+      if (!g.with_cells) continue;
+      for (int c = 0; c < s.columns; ++c) {
+        for (int j = first; j < first + count; ++j) {
+          update_cell(gates.col(c).data() + j * group_rows, c >= s.recurrent, g.cell[t].col(c).data() + j * kPacket,
+                      g.hidden[t].col(c).data() + j * kPacket);
+        }
+      }
     }
   }
 }
-double gate_products_seconds(lbmpc::WorkerTeam& team, const lbmpc::LstmParameters& parameters,
-                             lbmpc::LstmPrecision precision, std::vector<lbmpc::LstmModel::HorizonStage> stages,
-                             int repetitions) {
-  GateProducts g;
+double replay_seconds(lbmpc::WorkerTeam& team, const lbmpc::LstmParameters& parameters, lbmpc::LstmPrecision precision,
+                      std::vector<lbmpc::LstmModel::HorizonStage> stages, bool with_cells, int repetitions) {
+  Replay g;
   const int hidden = parameters.meta.hidden, padded = (hidden + kPacket - 1) / kPacket * kPacket;
   for (std::size_t l = 0; l < parameters.weight_ih.size(); ++l) {
     g.input.emplace_back(parameters.weight_ih[l], hidden, padded, precision);
     g.recurrent.emplace_back(parameters.weight_hh[l], hidden, padded, precision);
   }
   g.stages = std::move(stages);
+  g.with_cells = with_cells;
   const int window = parameters.meta.window;  // at most p windows per stage
   g.x = Eigen::MatrixXf::Random(std::max(hidden, parameters.meta.n_in), window) * 1e-3f;
   for (int c = 0; c < window; ++c) g.columns.push_back(g.x.col(c).data());
-  g.gates.assign(static_cast<std::size_t>(team.threads()), Eigen::MatrixXf::Zero(4 * padded, window));
+  g.bias = Eigen::VectorXf::Random(4 * padded) * 1e-3f;
+  const auto threads = static_cast<std::size_t>(team.threads());
+  g.gates.assign(threads, Eigen::MatrixXf::Zero(4 * padded, window));
+  g.cell.assign(threads, Eigen::MatrixXf::Zero(padded, window));
+  g.hidden.assign(threads, Eigen::MatrixXf::Zero(padded, window));
   g.groups = padded / kPacket;
   g.share = (g.groups + team.threads() - 1) / team.threads();
-  for (int k = 0; k < 3; ++k) team.run(&gate_products_work, &g, team.threads());
-  const double seconds = best_parallel_seconds(team, &gate_products_work, &g, repetitions);
-  for (const Eigen::MatrixXf& gates : g.gates) {
-    if (!gates.allFinite()) throw std::runtime_error("lstm_latency: the gate products are not finite");
+  for (int k = 0; k < 3; ++k) team.run(&replay_work, &g, team.threads());
+  const double seconds = best_parallel_seconds(team, &replay_work, &g, repetitions);
+  for (std::size_t t = 0; t < threads; ++t) {
+    if (!g.gates[t].allFinite() || !g.hidden[t].allFinite()) {
+      throw std::runtime_error("lstm_latency: the replayed pass is not finite");
+    }
   }
   return seconds;
 }
@@ -412,9 +442,12 @@ int main(int argc, char** argv) {
         const double sample_bytes_bound = (1 + horizon + p - 1 - history) * bytes / bandwidth;  // push + stages
         const double sample_mac_bound =
             static_cast<double>(model->horizon_multiply_adds(horizon, history)) / core_rate;
-        lbmpc::WorkerTeam product_team(threads);
-        const double sample_gate_products = gate_products_seconds(
-            product_team, parameters[m], precision, model->horizon_stages(horizon, history), horizon_repetitions);
+        lbmpc::WorkerTeam replay_team(threads);
+        const auto stages = model->horizon_stages(horizon, history);
+        const double sample_gate_products =
+            replay_seconds(replay_team, parameters[m], precision, stages, false, horizon_repetitions);
+        const double sample_without_barriers =
+            replay_seconds(replay_team, parameters[m], precision, stages, true, horizon_repetitions);
         std::printf("%s    {\"model\": \"%s\", \"hidden\": %d, \"layers\": %d, \"window\": %d, \"n_in\": %d, "
                     "\"precision\": \"%s\", \"threads\": %d, \"weight_bytes\": %.0f, \"bandwidth_GBps\": %.1f,\n",
                     first_run ? "" : ",\n", names[m].c_str(), model->hidden(), model->layers(), p, n_in,
@@ -427,9 +460,10 @@ int main(int argc, char** argv) {
                     h.median / horizon_mac_bound, outputs.sum() + out.sum());
         std::printf("     \"sample_us\": {\"best\": %.0f, \"median\": %.0f, \"p90\": %.0f, \"bytes_bound\": %.0f, "
                     "\"mac_bound\": %.0f, \"median_over_mac_bound\": %.2f, \"gate_products_alone\": %.0f, "
-                    "\"gate_products_alone_over_mac_bound\": %.2f}}",
+                    "\"without_barriers\": %.0f, \"gate_products_alone_over_mac_bound\": %.2f}}",
                     sa.best * 1e6, sa.median * 1e6, sa.p90 * 1e6, sample_bytes_bound * 1e6, sample_mac_bound * 1e6,
-                    sa.median / sample_mac_bound, sample_gate_products * 1e6, sample_gate_products / sample_mac_bound);
+                    sa.median / sample_mac_bound, sample_gate_products * 1e6, sample_without_barriers * 1e6,
+                    sample_gate_products / sample_mac_bound);
         std::fflush(stdout);
         first_run = false;
       }
