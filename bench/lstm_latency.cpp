@@ -321,12 +321,15 @@ int main(int argc, char** argv) {
   FmaWork fma;
   fma.iterations = 2'000'000;
   // Per core, with 1 .. max_threads cores running it at once (two busy cores run at a lower clock than one): the
-  // MAC bound of a pass on T threads uses the rate with T busy.
+  // MAC bound of a pass on T threads uses the rate with T busy. The best of three rounds over T, so that another
+  // process that holds a core for a while cannot halve a rate (and double a bound).
   std::vector<double> fma_rate_busy(static_cast<std::size_t>(max_threads) + 1, 0.0);
-  for (int t = 1; t <= max_threads; ++t) {
-    lbmpc::WorkerTeam team(t);
-    fma_rate_busy[static_cast<std::size_t>(t)] =
-        12.0 * kPacket * fma.iterations / best_parallel_seconds(team, &fma_work, &fma, 15);
+  for (int round = 0; round < 3; ++round) {
+    for (int t = 1; t <= max_threads; ++t) {
+      lbmpc::WorkerTeam team(t);
+      double& rate = fma_rate_busy[static_cast<std::size_t>(t)];
+      rate = std::max(rate, 12.0 * kPacket * fma.iterations / best_parallel_seconds(team, &fma_work, &fma, 15));
+    }
   }
   const double fma_rate = fma_rate_busy[1];
   double int8_rate = 0.0;
