@@ -19,6 +19,17 @@ namespace {
 
 using lstm_kernels::kGroupUnits;
 
+// Stage `stage` of `count` autoregressive windows of p rows (window l = rows l .. l+p-1): windows first ..
+// first+columns-1 read row `stage`, `recurrent` of them past their first step (the newest, if it starts now, is
+// last and has no previous state).
+struct StageWindows {
+  int first, columns, recurrent;
+};
+StageWindows stage_windows(int stage, int count, int p) {
+  const int first = std::max(0, stage - p + 1), columns = std::min(count - 1, stage) - first + 1;
+  return {first, columns, columns - (stage < count ? 1 : 0)};
+}
+
 void require_range(const char* name, int value, int lo, int hi) {
   if (value < lo || value > hi) {
     throw std::invalid_argument(std::string("LstmMetadata.") + name + ": expected " + std::to_string(lo) + ".." +
@@ -119,8 +130,8 @@ std::vector<LstmModel::HorizonStage> LstmModel::horizon_stages(int count, int hi
   std::vector<HorizonStage> stages;
   if (history_rows > 0) stages.push_back({p, p - 1});  // the kept windows advanced by the new row
   for (int s = history_rows; s < count + p - 1; ++s) {
-    const int columns = std::min(count - 1, s) - std::max(0, s - p + 1) + 1;
-    stages.push_back({columns, columns - (s < count ? 1 : 0)});
+    const StageWindows w = stage_windows(s, count, p);
+    stages.push_back({w.columns, w.recurrent});
   }
   return stages;
 }
@@ -401,15 +412,14 @@ int LstmWorkspace::predict_horizon_stage(int stage, int count, const Eigen::Ref<
       return finishes ? 0 : -1;
     }
   }
-  // Stage s: windows max(0, s-p+1) .. min(count-1, s) read row s, window l at its time step s - l (the newest,
-  // if it starts now, last: it has no previous state). Window l lives in slot l % p.
-  const int first = std::max(0, stage - p + 1), last = std::min(count - 1, stage);
-  const int finished = stage - p + 1;
+  // Window l reads row `stage` at its time step stage - l and lives in slot l % p.
+  const StageWindows windows = stage_windows(stage, count, p);
+  const int first = windows.first, finished = stage - p + 1;
   normalize_row(rows, stage);
   Phase& ph = *phase_;
-  ph.columns = last - first + 1;
+  ph.columns = windows.columns;
   ph.project = true;
-  ph.recurrent_columns = ph.columns - (stage < count ? 1 : 0);
+  ph.recurrent_columns = windows.recurrent;
   ph.update_cells = true;
   ph.gates = gates_.data();
   for (std::size_t l = 0; l < m.layers_.size(); ++l) {
