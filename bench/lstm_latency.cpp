@@ -186,8 +186,9 @@ std::vector<std::string> split(const std::string& list) {
 // layer 0 projects the stage's row once, a later layer each window's input; the recurrent products) with the
 // model's weights in `precision`, on `team`'s threads, each its share of the unit groups as LstmWorkspace splits
 // them, all stages back to back with no barrier between them. `with_cells`: also the bias copies and cell updates of
-// LstmWorkspace's phases (so only the barriers, the heads and the row normalization are missing); otherwise the
-// gate products alone. Best wall time of `repetitions` [s].
+// LstmWorkspace's phases, the steps of LstmWorkspace::run_phase (keep the two alike), so that only the barriers,
+// the heads and the row normalization are missing; otherwise the gate products alone. Best wall time of
+// `repetitions` [s].
 struct Replay {
   std::vector<lbmpc::lstm_kernels::GatePanels> input, recurrent;
   std::vector<lbmpc::LstmModel::HorizonStage> stages;
