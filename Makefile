@@ -57,7 +57,7 @@ $(STAMPS)/python-deps: $(VPY) constraints.txt pyproject.toml Makefile
 	$(VPY) -m pip install --quiet --upgrade pip
 	$(VPY) -m pip install --quiet -c constraints.txt \
 	  "torch==2.13.0" numpy safetensors tqdm matplotlib \
-	  pytest scipy clarabel ruff \
+	  pytest scipy clarabel ruff ray \
 	  scikit-build-core pybind11 cmake ninja build
 	@mkdir -p $(STAMPS) && touch $@
 

@@ -14,12 +14,44 @@ import numpy as np
 
 from lbmpc.config import Config
 
-__all__ = ["DATA_SEED_OFFSET", "closed_loop_data", "evaluation_paths", "paper_data", "random_paths"]
+__all__ = [
+    "DATA_SEED_OFFSET",
+    "actual_plant",
+    "closed_loop_data",
+    "evaluation_paths",
+    "paper_data",
+    "plant_effects",
+    "random_paths",
+]
 
 # Seeds of the closed-loop data: training paths of round r: DATA_SEED_OFFSET + 100 seed + r; the noise of path i:
 # that seed * 1000 + i. Validation paths: VALIDATION_SEED_OFFSET + seed. Far from the evaluation noise seeds.
 DATA_SEED_OFFSET = 10_000
 VALIDATION_SEED_OFFSET = 30_000
+
+
+def plant_effects(config: Config, level: float, seed: int):
+    """The unmodeled effects of the actual plant of (level, seed) for [plant] family (None for "parametric")."""
+    if config.plant.family == "parametric":
+        return None
+    from lbmpc.plant_effects import draw_effects
+
+    return draw_effects(config.plant.family, level, seed)
+
+
+def actual_plant(config: Config, actual_params, effects, noise_seed: int, noise_variance: float | None = None):
+    """A fresh actual plant (zero hidden states): ``actual_params`` (the perturbed arm) with ``effects`` (None: none;
+    simulated with [plant] effect_substeps) and torque noise of ``noise_variance`` (default [plant] noise_variance)
+    from ``noise_seed``."""
+    from lbmpc.plant import ActualPlant
+
+    p = config.plant
+    variance = p.noise_variance if noise_variance is None else noise_variance
+    if effects is None:
+        return ActualPlant(actual_params, dt=config.data.dt, noise_variance=variance, seed=noise_seed,
+                           substeps=p.substeps)  # fmt: skip
+    return ActualPlant(actual_params, effects=effects, dt=config.data.dt, noise_variance=variance, seed=noise_seed,
+                       substeps=max(p.substeps, p.effect_substeps))  # fmt: skip
 
 
 def evaluation_paths(config: Config, L1: float, L2: float) -> dict[str, np.ndarray]:
@@ -44,19 +76,22 @@ def random_paths(config: Config, arm, count: int, seed: int) -> list[np.ndarray]
     return paths
 
 
-def paper_data(config: Config, actual_params, seed: int, progress: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
-    """One trajectory (x (n+1, nx), u (n, 2)) of the paper's excitation on the actual plant (noise seed = seed)."""
-    from lbmpc.plant import ActualPlant, paper_excitation, simulate
+def paper_data(
+    config: Config, actual_params, seed: int, progress: bool = False, effects=None
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One trajectory (x (n+1, nx), u (n, 2)) of the paper's excitation on the actual plant (``actual_params`` with
+    ``effects``; noise seed = seed)."""
+    from lbmpc.plant import paper_excitation, simulate
 
-    d, p = config.data, config.plant
-    plant = ActualPlant(actual_params, dt=d.dt, noise_variance=p.noise_variance, seed=seed, substeps=p.substeps)
+    d = config.data
+    plant = actual_plant(config, actual_params, effects, seed)
     sim = simulate(plant, np.zeros(plant.nx), paper_excitation(round(d.duration / d.dt), d.dt, d.amplitude, d.omega),
                    progress=progress)  # fmt: skip
     return [(sim.x, sim.u)]
 
 
 def closed_loop_data(
-    config: Config, actual_params, seed: int, round_index: int, model=None, progress: bool = False
+    config: Config, actual_params, seed: int, round_index: int, model=None, progress: bool = False, effects=None
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """[data] training_paths closed-loop trajectories (x (n+1, nx), u (n, 2)) on the actual plant: with ``model``
     None the nominal MPC and the nominal reference motion, else the LB-MPC of ``model`` (an
@@ -65,7 +100,6 @@ def closed_loop_data(
 
     from lbmpc import ArmParams, FlexibleArm
     from lbmpc.closed_loop import TrackerPolicy, run_closed_loop
-    from lbmpc.plant import ActualPlant
     from lbmpc.tracking import PathTracker
 
     nominal = FlexibleArm(ArmParams(n_modes=config.plant.n_modes))
@@ -79,8 +113,7 @@ def closed_loop_data(
             tracker = PathTracker(nominal, path, settings, reference=_reference_kind(config))
         else:
             tracker = model.tracker(path, settings, config)
-        plant = ActualPlant(actual_params, dt=config.data.dt, noise_variance=config.plant.noise_variance,
-                            seed=path_seed * 1000 + i, substeps=config.plant.substeps)  # fmt: skip
+        plant = actual_plant(config, actual_params, effects, path_seed * 1000 + i)
         run = run_closed_loop(TrackerPolicy(tracker), plant, path)
         if run.diverged:
             continue  # a run that left the finite range has no usable transitions after it; keep the others

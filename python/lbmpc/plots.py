@@ -149,6 +149,8 @@ def plot_rmse_levels(results: dict, path: str | Path) -> Path:
         levels = sorted(results[key], key=float)
         x = np.array([float(level) for level in levels])
         for controller, style in CONTROLLER_STYLE.items():
+            if any(controller not in results[key][level] for level in levels):
+                continue  # no exact oracle for this plant family
             mean = np.array([1e3 * results[key][level][controller]["rmse"] for level in levels])
             seeds = [[1e3 * s["rmse"] for s in results[key][level][controller]["per_seed"]] for level in levels]
             low = mean - np.array([min(s) for s in seeds])
@@ -166,6 +168,53 @@ def plot_rmse_levels(results: dict, path: str | Path) -> Path:
                 color="C0",
             )
         ax.set(xlabel="uncertainty level", ylabel="tip RMSE [mm]", title=title, yscale="log")
+        ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_family_gaps(results: dict, path: str | Path) -> Path:
+    """The suite at a glance: per plant family, level and path, LB-MPC's gap closure G (mean, min-max bars; absent
+    where the family has no exact oracle) and its tip RMSE over nominal MPC's (mean, min-max bars; 1 = no better)."""
+    path = Path(path)
+    families = list(results["plants"])
+    series = []
+    for key in ("levels", "heldout", "validation"):
+        levels = {level for family in families for level in results["plants"][family].get(key, {})}
+        series += [(key, level) for level in sorted(levels, key=float)]
+    names = {"levels": "circle", "heldout": "figure eight", "validation": "validation"}
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
+    width = 0.8 / max(len(series), 1)
+    x = np.arange(len(families))
+    for i, (key, level) in enumerate(series):
+        g_mean, g_err, r_mean, r_err = [], [[], []], [], [[], []]
+        for family in families:
+            entry = results["plants"][family].get(key, {}).get(level)
+            gaps = [] if entry is None else [g for g in entry["gap_closed"]["per_seed"] if g is not None]
+            ratios = [] if entry is None else [
+                a["rmse"] / b["rmse"] for a, b in zip(entry["lbmpc"]["per_seed"], entry["mpc"]["per_seed"], strict=True)
+            ]  # fmt: skip
+            for values, mean, err in ((gaps, g_mean, g_err), (ratios, r_mean, r_err)):
+                m = float(np.mean(values)) if values else np.nan
+                mean.append(m)
+                err[0].append(m - min(values) if values else 0.0)
+                err[1].append(max(values) - m if values else 0.0)
+        offset = x + (i - (len(series) - 1) / 2) * width
+        label = f"{names[key]}, level {level}"
+        axes[0].bar(offset, g_mean, width, yerr=g_err, capsize=2, label=label)
+        axes[1].bar(offset, r_mean, width, yerr=r_err, capsize=2, label=label)
+    for family_index, family in enumerate(families):
+        if results["plants"][family]["oracle"] != "exact":
+            axes[0].annotate("no exact\noracle", (family_index, 0.05), ha="center", fontsize=7)
+    axes[0].axhline(1.0, color="0.5", linestyle="--", linewidth=0.8)
+    axes[0].axhline(0.0, color="0.2", linewidth=0.8)
+    axes[0].set(ylabel="gap closure G (1: oracle, 0: nominal MPC)", title="LB-MPC gap closure per plant family")
+    axes[1].axhline(1.0, color="0.2", linewidth=0.8)
+    axes[1].set(ylabel="tip RMSE LB-MPC / nominal MPC", title="LB-MPC against nominal MPC (below 1: better)",
+                yscale="log")  # fmt: skip
+    for ax in axes:
+        ax.set_xticks(x, families)
         ax.legend(fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -36,7 +36,7 @@ def tiny_config(seeds=1):
 def test_reproduce_quick_writes_every_field_and_valid_figures(tmp_path, capsys):
     assert cli_main(["reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results["config"]) == {"plant", "data", "model", "training", "mpc", "feedback", "experiment"}
+    assert set(results["config"]) == {"plant", "data", "model", "training", "mpc", "feedback", "experiment", "gate"}
     assert results["config"]["model"]["hidden"] == 16  # --quick
     for key in ("levels", "heldout"):
         assert list(results[key]) == ["0.2"]
