@@ -1,4 +1,5 @@
-"""The "actual" plant of the experiments: the arm with perturbed parameters plus joint-torque noise.
+"""The "actual" plant of the experiments: the arm with perturbed parameters plus joint-torque noise, and optionally
+unmodeled effects (``lbmpc.plant_effects``: friction, actuator lag and delay, gear backlash, a tilted base).
 
 Every inertial and stiffness parameter is scaled by (1 + level * s_i), s_i = +-1 from a seed
 (``ArmParams.perturbed``; the paper's levels are 0.2 and 0.4), and a Gaussian white torque
@@ -7,6 +8,8 @@ Every inertial and stiffness parameter is scaled by (1 + level * s_i), s_i = +-1
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +17,7 @@ from tqdm import tqdm
 
 from lbmpc._core import ArmParams, FlexibleArm
 from lbmpc.arguments import check_positive
+from lbmpc.plant_effects import PlantEffects
 
 __all__ = ["ActualPlant", "SimResult", "paper_excitation", "simulate"]
 
@@ -25,20 +29,31 @@ def _check_seed(seed: int) -> int:
 
 
 class ActualPlant:
-    """The arm that the controller does not know exactly: ``params`` (usually perturbed) plus torque noise.
+    """The arm that the controller does not know exactly: ``params`` (usually perturbed), torque noise and optionally
+    unmodeled effects.
+
+    One sample: the command u_k passes the input delay, the actuator lag and the gear backlash of ``effects`` (in
+    this order, see ``lbmpc.plant_effects``) and becomes the joint torque, to which the noise sample is added; the
+    arm is integrated with ``substeps`` RK4 substeps, with the lag and the gear advanced at each substep and their
+    output held over it. Friction and gravity act inside the arm's RK4 (``self.arm`` is the arm of
+    ``effects.arm_params(params)``). A new plant, or one after ``reset()``, starts with zero hidden states (an
+    empty delay line of zero commands, zero lag torque, the motors centred in their dead bands and at rest relative
+    to the joints).
 
     Args:
         params: physical parameters of the actual arm (e.g. ``ArmParams().perturbed(0.2, seed=0)``).
-        dt: sampling time [s]; the input and the noise are held over one sample.
+        effects: the unmodeled effects (``PlantEffects``), or None for the ideal actuators of the nominal model.
+        dt: sampling time [s]; the command and the noise are held over one sample.
         noise_variance: variance of the Gaussian torque noise on each joint [(N m)^2]; 0 switches it off.
         seed: seed of the noise sequence (numpy PCG64).
-        substeps: RK4 substeps per sample.
+        substeps: RK4 substeps per sample; with backlash at least ``effects.min_substeps(dt)``.
     """
 
     def __init__(
         self,
         params: ArmParams,
         *,
+        effects: PlantEffects | None = None,
         dt: float = 0.01,
         noise_variance: float = 0.2,
         seed: int = 0,
@@ -46,22 +61,62 @@ class ActualPlant:
     ) -> None:
         if not isinstance(params, ArmParams):
             raise ValueError(f"params: expected lbmpc.ArmParams, got {type(params).__name__}")
+        if effects is not None and not isinstance(effects, PlantEffects):
+            raise ValueError(
+                f"effects: expected lbmpc.plant_effects.PlantEffects or None, got {type(effects).__name__}"
+            )
         self.dt = check_positive("dt", dt)
         noise_variance = float(noise_variance)
         if not np.isfinite(noise_variance) or noise_variance < 0.0:
             raise ValueError(f"noise_variance: expected a finite value >= 0, got {noise_variance!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
             raise ValueError(f"substeps: expected an integer >= 1, got {substeps!r}")
+        if effects is not None and substeps < effects.min_substeps(self.dt):
+            raise ValueError(
+                f"substeps: expected >= {effects.min_substeps(self.dt)} to resolve the gear contact "
+                f"(omega_c = {effects.contact_frequency:.0f} rad/s at dt = {self.dt} s), got {substeps}"
+            )
         self.noise_variance = noise_variance
         self.substeps = int(substeps)
         self.seed = _check_seed(seed)
-        self.arm = FlexibleArm(params)
+        self.effects = effects
+        self.arm = FlexibleArm(params if effects is None else effects.arm_params(params))
         self._rng = np.random.default_rng(self.seed)
         self.last_noise = np.zeros(2)
+        self.last_torque = np.zeros(2)
+        self._lag = effects is not None and effects.has_lag
+        self._backlash = effects is not None and effects.has_backlash
+        if self._lag:
+            h = self.dt / self.substeps
+            decay, mean = [], []
+            for T in effects.lag:
+                decay.append(math.exp(-h / T) if T > 0.0 else 0.0)
+                mean.append(T / h * (1.0 - decay[-1]) if T > 0.0 else 0.0)
+            self._lag_decay, self._lag_mean = np.array(decay), np.array(mean)
+        self.reset()
 
     @property
     def nx(self) -> int:
         return self.arm.nx
+
+    def reset(self) -> None:
+        """Clear the hidden states of the effects (delay line, lag torque, motor angles and rates); not the noise."""
+        delay = 0 if self.effects is None else self.effects.delay
+        self._queue = deque(np.zeros(2) for _ in range(delay))
+        self._lag_torque = np.zeros(2)
+        self._motor_offset = [0.0, 0.0]
+        self._motor_rate = [0.0, 0.0]
+
+    def hidden_state(self) -> dict[str, np.ndarray]:
+        """The effects' hidden states: ``delayed_commands`` (d, 2) [N m] the commands still in the delay line, oldest
+        first (the next one applied first); ``lag_torque`` (2,) [N m] the lag's output; ``motor_offset`` (2,) [rad]
+        the motor angles relative to the joints (theta_m - theta_j); ``motor_rate`` (2,) [rad/s] their rates."""
+        return {
+            "delayed_commands": np.array(list(self._queue)).reshape(-1, 2),
+            "lag_torque": self._lag_torque.copy(),
+            "motor_offset": np.array(self._motor_offset),
+            "motor_rate": np.array(self._motor_rate),
+        }
 
     def draw_noise(self) -> np.ndarray:
         """The next torque-noise sample (2,) [N m]."""
@@ -70,12 +125,60 @@ class ActualPlant:
         return self._rng.normal(0.0, np.sqrt(self.noise_variance), size=2)
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """x_{k+1} from x_k under the input u_k plus a fresh noise sample held over the sample."""
+        """x_{k+1} from x_k under the command u_k plus a fresh noise sample held over the sample.
+
+        Sets ``last_noise`` and ``last_torque``, the joint torque applied without the noise, averaged over the
+        sample [N m] (u_k itself without effects)."""
         self.last_noise = self.draw_noise()
         u = np.asarray(u, dtype=float)
         if u.shape != (2,):
             raise ValueError(f"u: expected shape (2,), got {u.shape}")
-        return self.arm.step(x, u + self.last_noise, self.dt, self.substeps)
+        if self._queue:
+            self._queue.append(u.copy())
+            u = self._queue.popleft()
+        if not (self._lag or self._backlash):
+            self.last_torque = u
+            return self.arm.step(x, u + self.last_noise, self.dt, self.substeps)
+        return self._substeps(np.asarray(x, dtype=float), u)
+
+    def _substeps(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The lag and the gear advanced with the arm over the plant's substeps (see ``lbmpc.plant_effects``)."""
+        h = self.dt / self.substeps
+        nq = self.arm.nq
+        noise = self.last_noise
+        applied = np.zeros(2)
+        effects = self.effects
+        for _ in range(self.substeps):
+            torque = u
+            if self._lag:
+                tau = self._lag_torque
+                torque = u + (tau - u) * self._lag_mean
+                self._lag_torque = u + (tau - u) * self._lag_decay
+            if not self._backlash:
+                x_next = self.arm.step(x, torque + noise, h, 1)
+                applied += torque
+                x = x_next
+                continue
+            k_g, c_g, inv_jm = effects.gear_stiffness, effects.contact_damping, 1.0 / effects.motor_inertia
+            joint = np.empty(2)
+            motor_rate = [0.0, 0.0]
+            for j in range(2):
+                phi, rate, beta = self._motor_offset[j], self._motor_rate[j], effects.backlash[j]
+                t = 0.0
+                if phi > beta:
+                    t = max(k_g * (phi - beta) + c_g * rate, 0.0)
+                elif phi < -beta:
+                    t = min(k_g * (phi + beta) + c_g * rate, 0.0)
+                joint[j] = t
+                motor_rate[j] = rate + x[nq + j] + h * inv_jm * (torque[j] - t)  # absolute, symplectic Euler
+            x_next = self.arm.step(x, joint + noise, h, 1)
+            for j in range(2):
+                self._motor_offset[j] += h * motor_rate[j] - (x_next[j] - x[j])
+                self._motor_rate[j] = motor_rate[j] - x_next[nq + j]
+            applied += joint
+            x = x_next
+        self.last_torque = applied / self.substeps
+        return x
 
 
 @dataclass(frozen=True)
