@@ -37,6 +37,7 @@ __all__ = [
     "Config",
     "DataTable",
     "ExperimentTable",
+    "GateTable",
     "ModelTable",
     "PlantTable",
     "Table",
@@ -79,6 +80,7 @@ POSITIVE = Allowed("a finite value > 0", lambda v: math.isfinite(v) and v > 0)
 NON_NEGATIVE = Allowed("a finite value >= 0", lambda v: math.isfinite(v) and v >= 0)
 FINITE = Allowed("a finite value", math.isfinite)
 NON_NEGATIVE_INTEGER = Allowed(">= 0", lambda v: v >= 0)
+BOOLEAN = Allowed("true or false", lambda v: True)  # the type check is the whole check
 DEVICE = Allowed("cpu, cuda or cuda:N", lambda v: re.fullmatch(r"cpu|cuda(:\d+)?", v) is not None)
 
 
@@ -188,18 +190,27 @@ class DataTable(Table):
 
 @dataclass(frozen=True)
 class ModelTable(Table):
-    """[model]: the learned model: the residual LSTM, a linear residual or fitted physical parameters."""
+    """[model]: the learned model: the residual LSTM, a linear residual or the arm with fitted physics."""
 
     NAME: ClassVar[str] = "model"
     kind: str = key(
-        "lstm", one_of("lstm", "linear", "parametric"),
-        'the residual LSTM, the linear residual on physics-shaped features, or the arm with fitted parameters',
+        "lstm", one_of("lstm", "linear", "parametric", "physics", "hybrid"),
+        "the residual LSTM, the linear residual on physics-shaped features, the arm with fitted inertias and "
+        "stiffness (parametric), also with fitted joint friction and in-plane gravity (physics), or physics plus "
+        "the linear residual of its remaining one-step error (hybrid)",
     )  # fmt: skip
     hidden: int = key(512, lstm_limit("hidden"), "LSTM units per layer")
     layers: int = key(2, lstm_limit("layers"), "stacked LSTM layers")
     dropout: float = key(0.3, interval(0, 1, hi_open=True), "between LSTM layers only (PyTorch semantics)")
-    ridge: float = key(1e-6, NON_NEGATIVE, "linear: ridge penalty per sample on the standardized features")
-    prior_std: float = key(0.5, POSITIVE, "parametric: prior standard deviation of each log parameter ratio")
+    ridge: float = key(1e-6, NON_NEGATIVE, "linear, hybrid: ridge penalty per sample on the standardized features")
+    prior_std: float = key(0.5, POSITIVE, "parametric, physics, hybrid: prior standard deviation of each log ratio")
+    friction_prior_std: float = key(
+        10.0, POSITIVE,
+        "physics, hybrid: prior standard deviation of each friction coordinate theta, friction = 0.1 softplus(theta) "
+        "[N m s/rad or N m]",
+    )  # fmt: skip
+    gravity: bool = key(True, BOOLEAN, "physics, hybrid: also fit in-plane gravity")
+    gravity_prior_std: float = key(9.81, POSITIVE, "physics, hybrid: prior std of each in-plane gravity [m/s^2]")
     precision: str = key(
         "bfloat16",
         one_of("bfloat16", "float32"),
@@ -256,6 +267,24 @@ class ExperimentTable(Table):
             )
 
 
+@dataclass(frozen=True)
+class GateTable(Table):
+    """[gate]: the validation gate of a learned model (``lbmpc.validation_gate``): LB-MPC and nominal MPC in closed
+    loop on random validation paths (never the evaluation paths); the learned model is used only if it is better."""
+
+    NAME: ClassVar[str] = "gate"
+    enabled: bool = key(True, BOOLEAN, "run the gate (false: always use the model)")
+    paths: int = key(2, integers(1, 100), "random validation paths")
+    run_time: float = key(15.0, POSITIVE, "closed-loop run on each validation path [s]")
+    margin: float = key(
+        0.02, interval(0, 1, hi_open=True),
+        "the model is used only if its mean validation tip RMSE is below (1 - margin) x nominal MPC's",
+    )  # fmt: skip
+    max_ratio: float = key(
+        1.0, POSITIVE, "and only if its tip RMSE on no validation path is above max_ratio x nominal MPC's"
+    )
+
+
 def _settings_keys(settings_class: type) -> set[str]:
     """The fields of a settings class: a dataclass's fields or a bound C++ class's properties, without dt."""
     if hasattr(settings_class, "__dataclass_fields__"):
@@ -280,6 +309,7 @@ class Config:
     mpc: dict[str, Any] = field(default_factory=dict)  # lbmpc.MpcSettings fields; absent ones: library defaults
     feedback: dict[str, Any] = field(default_factory=dict)  # lbmpc.baselines.FeedbackSettings fields
     experiment: ExperimentTable = field(default_factory=ExperimentTable)
+    gate: GateTable = field(default_factory=GateTable)
 
     def __post_init__(self) -> None:
         for table in _SETTINGS_TABLES:

@@ -64,9 +64,15 @@ def test_overrides_apply_on_top_of_the_file(tmp_path):
         ("plant = 3", "[plant]: expected a table of keys"),
         (
             "[model]\nwidth = 3",
-            "[model] width: unknown key (expected one of dropout, hidden, kind, layers, precision, prior_",
+            "[model] width: unknown key (expected one of dropout, friction_prior_std, gravity, gravity_prior_std",
         ),
-        ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric, got 'gp'"),
+        ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric or physics or hybrid, got 'gp'"),
+        ("[model]\ngravity = 1", "[model] gravity: expected true or false, got 1"),
+        ("[gate]\nenabled = 0", "[gate] enabled: expected true or false, got 0"),
+        ("[gate]\npaths = 0", "[gate] paths: expected 1..100, got 0"),
+        ("[gate]\nrun_time = -1.0", "[gate] run_time: expected a finite value > 0, got -1.0"),
+        ("[gate]\nmargin = 1.0", "[gate] margin: expected [0, 1), got 1.0"),
+        ("[gate]\nmax_ratio = 0", "[gate] max_ratio: expected a finite value > 0, got 0.0"),
         ('[data]\nsource = "sim"', "[data] source: expected paper or closed_loop, got 'sim'"),
         ("[data]\nrounds = -1", "[data] rounds: expected 0..100, got -1"),
         ("[data]\ntraining_paths = 0", "[data] training_paths: expected 1..1000, got 0"),
@@ -140,9 +146,16 @@ def test_fit_options_are_the_keys_of_the_fit_tables_and_are_checked_like_the_fil
 
 
 def test_every_table_class_is_named_as_its_field_and_every_key_is_documented():
-    assert cfg.TABLES == ("plant", "data", "model", "training", "mpc", "feedback", "experiment")
+    assert cfg.TABLES == ("plant", "data", "model", "training", "mpc", "feedback", "experiment", "gate")
     assert set(cfg.TABLE_CLASSES) == set(cfg.TABLES) - {"mpc", "feedback"}
     for name, table in cfg.TABLE_CLASSES.items():
         assert table.NAME == name
         for f in fields(table):
             assert f.metadata["help"] and isinstance(f.metadata["allowed"], cfg.Allowed), (name, f.name)
+
+
+def test_the_gate_table_loads_from_a_file(tmp_path):
+    config = cfg.load(write(tmp_path, '[gate]\nenabled = false\nmargin = 0.05\n[model]\nkind = "hybrid"'))
+    assert (config.gate.enabled, config.gate.margin, config.gate.paths) == (False, 0.05, 2)
+    assert config.model.kind == "hybrid"
+    assert config.as_dict()["gate"]["max_ratio"] == 1.0
