@@ -67,7 +67,8 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fit",
         help="learn the model of the actual plant (the paper's Fig. 5: the residual LSTM)",
-        description="Collect the training data on the actual plant ([data] source), fit the [model] kind (the "
+        description="Collect the training data on the actual plant ([data] source), or read logged runs of any "
+        "plant (--data), fit the [model] kind (the "
         "residual LSTM by default, exported as model.safetensors) and write fit_metrics.json and "
         "fig5_residuals.png to --out. Settings come from --config "
         "(default: the paper's values, as in configs/paper.toml); every key of its [plant], [data], [model] and "
@@ -76,6 +77,9 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--config", type=Path, default=None, help="TOML config file (default: the paper's settings)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--data", type=Path, nargs="+", metavar="FILE", default=None,
+                   help="fit the residual LSTM on these logged runs (.npz or .csv, docs/logged_data.md; their dt must "
+                   "be [data] dt) instead of simulating the actual plant")  # fmt: skip
     for table, name, f in _fit_options():
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=f.type, default=None,
                        metavar=f.type.__name__.upper(),
@@ -93,15 +97,40 @@ def _run_fit(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             overrides.setdefault(table, {})[name] = getattr(args, name)
     config = load(args.config, overrides)
-    model = learn(config, config.plant.uncertainty, config.training.seed, args.out, progress=not args.quiet)
-    summary = _fit_summary(config.training.seed, model.metrics)
+    if args.data:
+        metrics, kind = _fit_logs(config, args.data, args.out, progress=not args.quiet), "lstm"
+    else:
+        model = learn(config, config.plant.uncertainty, config.training.seed, args.out, progress=not args.quiet)
+        metrics, kind = model.metrics, model.kind
+    summary = _fit_summary(config.training.seed, metrics)
     files = {"lstm": "model.safetensors", "linear": "linear_residual.npz", "parametric": "parameters.json"}
-    print(f"wrote {args.out / files[model.kind]}, {args.out / 'fit_metrics.json'} and "
-          f"{args.out / 'fig5_residuals.png'} in {model.metrics['wall_time_s']:.1f} s")  # fmt: skip
+    print(f"wrote {args.out / files[kind]}, {args.out / 'fit_metrics.json'} and "
+          f"{args.out / 'fig5_residuals.png'} in {metrics['wall_time_s']:.1f} s")  # fmt: skip
     if summary["r2_vs_noise_free"] is not None:
         print("R^2 against the noise-free residual per state component: "
               + ", ".join(f"{r:.3f}" for r in summary["r2_vs_noise_free"]))  # fmt: skip
     return 0
+
+
+def _fit_logs(config, paths: list[Path], out: Path, progress: bool) -> dict:
+    """The residual LSTM of `config` on the logged runs in ``paths``; their dt must be [data] dt and their nx, nu
+    those of the arm with [plant] n_modes. The metrics against the noise-free residual need the plant's model,
+    which logged data do not have: they are left out, and fit_metrics.json says where the data came from."""
+    from lbmpc import ArmParams, FlexibleArm
+    from lbmpc.learning import fit_lstm
+    from lbmpc.logs import load_runs
+
+    if config.model.kind != "lstm":
+        raise ValueError(f"--data: fits [model] kind 'lstm' only, got kind {config.model.kind!r}")
+    if config.data.rounds:
+        raise ValueError(f"--data: [data] rounds = {config.data.rounds} needs the plant to collect closed-loop data "
+                         "after each refit; logged runs are a fixed data set: use rounds = 0")  # fmt: skip
+    nx = FlexibleArm(ArmParams(n_modes=config.plant.n_modes)).nx
+    runs = load_runs(paths, dt=config.data.dt, nx=nx, nu=2)
+    fitted = fit_lstm(config, [(run.x, run.u) for run in runs], None, out, progress)
+    metrics = {**fitted.metrics, "data": {"source": "logs", "files": [str(p) for p in paths]}}
+    fitted.metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
 
 
 def _parse_set(items: list[str] | None) -> dict[str, dict]:

@@ -75,8 +75,9 @@ def fit_lstm(
     config: Config, trajectories: list, actual_params, out_dir: str | os.PathLike, progress: bool = True
 ) -> FitResult:
     """Train the residual LSTM of [model] with [training] on measured trajectories (x (n+1, nx), u (n, 2)) of the
-    plant with ``actual_params`` (used only to report the fit against the noise-free residual), with the feature set,
-    window and train fraction of [data]; export it and write its metrics and the residual figure into out_dir."""
+    plant with ``actual_params`` (used only to report the fit against the noise-free residual; None for a plant
+    whose model is unknown, e.g. logged data: then that report is left out), with the feature set, window and train
+    fraction of [data]; export it and write its metrics and the residual figure into out_dir."""
     from lbmpc import ArmParams, FlexibleArm
     from lbmpc.plots import plot_residual_fit
 
@@ -86,15 +87,17 @@ def fit_lstm(
     plant_c, data_c, model_c, training_c = config.plant, config.data, config.model, config.training
     seed, dt = training_c.seed, data_c.dt
     nominal_params = ArmParams(n_modes=plant_c.n_modes)
-    nominal, actual = FlexibleArm(nominal_params), FlexibleArm(actual_params)
+    nominal = FlexibleArm(nominal_params)
+    actual = None if actual_params is None else FlexibleArm(actual_params)
     pieces, noise_free = [], []
     for x, u in trajectories:
         dx = residuals(nominal, x, u, dt, plant_c.substeps)
-        # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the noise.
-        noise_free.append(dx - residuals(actual, x, u, dt, plant_c.substeps))
+        if actual is not None:
+            # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the noise.
+            noise_free.append(dx - residuals(actual, x, u, dt, plant_c.substeps))
         pieces.append(feature_rows(data_c.feature_set, x, u, dx))
     data = split_trajectory_windows(pieces, data_c.window, data_c.train_fraction)
-    nx, n_in = actual.nx, pieces[0][0].shape[1]
+    nx, n_in = nominal.nx, pieces[0][0].shape[1]
 
     threads = torch.get_num_threads()
     if training_c.threads:
@@ -107,22 +110,24 @@ def fit_lstm(
     finally:
         torch.set_num_threads(threads)
     predicted = predict_raw(model, data.norm, data.test_windows)
-    test_noise_free = np.vstack(noise_free)[data.test_time_index - 1]  # row j of dx is dx_{j+1}
+    test_noise_free = np.vstack(noise_free)[data.test_time_index - 1] if noise_free else None  # row j: dx_{j+1}
+    known = {} if actual_params is None else {"actual_fingerprint": actual_params.fingerprint()}
     layout = state_layout(plant_c.n_modes)
     fit_config = {table: config.as_dict()[table] for table in FIT_TABLES}
     metrics = {
         "config": fit_config,
         "seed": seed,
         "nominal_fingerprint": nominal_params.fingerprint(),
-        "actual_fingerprint": actual_params.fingerprint(),
+        **known,
         "state_layout": layout,
         "n_trajectories": len(pieces),
         "n_train_windows": int(data.train_windows.shape[0]),
         "n_test_windows": int(data.test_windows.shape[0]),
         **history,
         "test": residual_metrics(data.test_targets, predicted),
-        "test_vs_noise_free_residual": residual_metrics(test_noise_free, predicted),
     }
+    if test_noise_free is not None:
+        metrics["test_vs_noise_free_residual"] = residual_metrics(test_noise_free, predicted)
     model_path = export(
         model,
         out / "model.safetensors",
@@ -133,7 +138,7 @@ def fit_lstm(
             "nx": nx,
             "dt": dt,
             "nominal_fingerprint": nominal_params.fingerprint(),
-            "actual_fingerprint": actual_params.fingerprint(),
+            **known,
             "state_layout": layout,
             "dropout": model_c.dropout,
             "train_loss": history["train_loss"],
@@ -141,9 +146,10 @@ def fit_lstm(
             "config": fit_config,
         },
     )
+    plant_name = "unknown plant" if actual is None else f"uncertainty {plant_c.uncertainty}"
     figure_path = plot_residual_fit(
         data.test_time_index * dt, data.test_targets, predicted, layout, out / "fig5_residuals.png",
-        title=f"residual fit on the test data, uncertainty {plant_c.uncertainty}", noise_free=test_noise_free,
+        title=f"residual fit on the test data, {plant_name}", noise_free=test_noise_free,
     )  # fmt: skip
     wall = time.perf_counter() - start
     metrics["wall_time_s"] = wall
