@@ -8,7 +8,6 @@ Every inertial and stiffness parameter is scaled by (1 + level * s_i), s_i = +-1
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -87,12 +86,15 @@ class ActualPlant:
         self._lag = effects is not None and effects.has_lag
         self._backlash = effects is not None and effects.has_backlash
         if self._lag:
+            # substep i of a sample that starts at tau_0 under u: mean torque u + (tau_0 - u) e^(-i h / T) (T / h)
+            # (1 - e^(-h / T)), held over the substep; the sample ends at u + (tau_0 - u) e^(-dt / T)
             h = self.dt / self.substeps
-            decay, mean = [], []
-            for T in effects.lag:
-                decay.append(math.exp(-h / T) if T > 0.0 else 0.0)
-                mean.append(T / h * (1.0 - decay[-1]) if T > 0.0 else 0.0)
-            self._lag_decay, self._lag_mean = np.array(decay), np.array(mean)
+            T = np.array(effects.lag)
+            safe = np.where(T > 0.0, T, 1.0)
+            decay = np.where(T > 0.0, np.exp(-h / safe), 0.0)
+            i = np.arange(self.substeps)[:, None]
+            self._lag_weights = np.where(T > 0.0, decay**i * safe / h * (1.0 - decay), 0.0)  # (substeps, 2)
+            self._lag_decay = np.where(T > 0.0, np.exp(-self.dt / safe), 0.0)
         self.reset()
 
     @property
@@ -147,21 +149,20 @@ class ActualPlant:
         nq = self.arm.nq
         noise = self.last_noise
         applied = np.zeros(2)
+        torques = np.broadcast_to(u, (self.substeps, 2))
+        if self._lag:
+            torques = u + (self._lag_torque - u) * self._lag_weights
+            self._lag_torque = u + (self._lag_torque - u) * self._lag_decay
+        if not self._backlash:
+            for torque in torques + noise:
+                x = self.arm.step(x, torque, h, 1)
+            self.last_torque = torques.mean(axis=0)
+            return x
         effects = self.effects
-        for _ in range(self.substeps):
-            torque = u
-            if self._lag:
-                tau = self._lag_torque
-                torque = u + (tau - u) * self._lag_mean
-                self._lag_torque = u + (tau - u) * self._lag_decay
-            if not self._backlash:
-                x_next = self.arm.step(x, torque + noise, h, 1)
-                applied += torque
-                x = x_next
-                continue
-            k_g, c_g, inv_jm = effects.gear_stiffness, effects.contact_damping, 1.0 / effects.motor_inertia
-            joint = np.empty(2)
-            motor_rate = [0.0, 0.0]
+        k_g, c_g, inv_jm = effects.gear_stiffness, effects.contact_damping, 1.0 / effects.motor_inertia
+        joint = np.empty(2)
+        motor_rate = [0.0, 0.0]
+        for torque in torques.tolist():
             for j in range(2):
                 phi, rate, beta = self._motor_offset[j], self._motor_rate[j], effects.backlash[j]
                 t = 0.0

@@ -24,28 +24,32 @@ def _friction_torque(e: PlantEffects, w: np.ndarray) -> np.ndarray:
     return b * w + (c + s * np.exp(-((w / e.stribeck_velocity) ** 2))) * np.tanh(w / e.friction_smoothing)
 
 
-def test_friction_only_removes_energy_from_the_unforced_arm_and_the_loss_is_its_work():
+@pytest.mark.parametrize(
+    "rates",
+    [(0.6, -0.9), (0.06, -0.04)],  # fast: viscous and Coulomb dominate; slow: the Stribeck excess too
+)
+def test_friction_only_removes_energy_from_the_unforced_arm_and_the_loss_is_its_work(rates):
     params = lbmpc.ArmParams(damping_ratio=0.0)
     effects = draw_effects("friction", 0.2, 1)
     plant = ActualPlant(params, effects=effects, noise_variance=0.0, substeps=10)
     free = ActualPlant(params, noise_variance=0.0, substeps=10)
-    x0 = np.array([0.3, -0.5, 0.02, -0.01, 0.6, -0.9, 0.0, 0.0])
+    x0 = np.array([0.3, -0.5, 0.02, -0.01, *rates, 0.0, 0.0])
     x, x_free = x0.copy(), x0.copy()
-    energy, energy_free, rates = [plant.arm.energy(x0)], [free.arm.energy(x0)], [x0[4:6]]
-    for _ in range(300):
+    energy, energy_free, joint_rates = [plant.arm.energy(x0)], [free.arm.energy(x0)], [x0[4:6]]
+    for _ in range(200):
         x, x_free = plant.step(x, np.zeros(2)), free.step(x_free, np.zeros(2))
         energy.append(plant.arm.energy(x))
         energy_free.append(free.arm.energy(x_free))
-        rates.append(x[4:6])
-    energy, rates = np.array(energy), np.array(rates)
+        joint_rates.append(x[4:6])
+    energy, joint_rates = np.array(energy), np.array(joint_rates)
     e0 = energy[0]
     assert np.all(np.diff(energy) <= 1e-10 * e0), "friction added energy"
     assert abs(energy_free[-1] - e0) < 1e-6 * e0  # without friction the integrator conserves it
-    assert energy[-1] < 0.8 * e0
+    assert energy[-1] < 0.9 * e0
     # E(0) - E(t) = int sum_j tau_f,j(w_j) w_j dt (trapezoid over the samples)
-    power = np.sum(_friction_torque(effects, rates) * rates, axis=1)
+    power = np.sum(_friction_torque(effects, joint_rates) * joint_rates, axis=1)
     work = np.sum(0.5 * (power[1:] + power[:-1])) * DT
-    np.testing.assert_allclose(e0 - energy[-1], work, rtol=0.02)
+    np.testing.assert_allclose(e0 - energy[-1], work, rtol=1e-3)
 
 
 def test_lag_step_response_reaches_63_percent_at_its_time_constant():
