@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 import lbmpc
-from lbmpc.identification import fit_parameters, one_step_predictions
+from lbmpc.identification import (
+    FITTED_PARAMETERS,
+    FRICTION_PARAMETERS,
+    GRAVITY_PARAMETERS,
+    PHYSICS_PARAMETERS,
+    fit_parameters,
+    one_step_predictions,
+)
 from lbmpc.plant import ActualPlant, simulate
 
 
@@ -52,10 +59,48 @@ def test_with_torque_noise_the_fit_stays_close():
     assert abs((p.I_h + p.I_j) / (actual.I_h + actual.I_j) - 1.0) < 0.03
 
 
+FRICTION_AND_GRAVITY = {"viscous_1": 0.5, "viscous_2": 0.2, "coulomb_1": 0.4, "coulomb_2": 0.6, "gravity_x": 0.7,
+                        "gravity_y": -0.4}  # fmt: skip
+
+
+def test_noise_free_data_of_a_plant_with_friction_and_gravity_give_its_friction_gravity_and_inertias():
+    actual = lbmpc.ArmParams().perturbed(0.3, seed=4)
+    for name, value in FRICTION_AND_GRAVITY.items():
+        setattr(actual, name, value)
+    plant = ActualPlant(actual, dt=0.01, noise_variance=0.0, seed=0)
+    run = simulate(plant, np.zeros(plant.nx), excitation(1500, seed=1))
+    fit = fit_parameters(lbmpc.ArmParams(), [(run.x, run.u)], 0.01, names=PHYSICS_PARAMETERS)
+    p = fit.params
+    for name in FRICTION_PARAMETERS + GRAVITY_PARAMETERS + ("rhoA", "EI", "m_L2"):
+        np.testing.assert_allclose(getattr(p, name), getattr(actual, name), rtol=1e-3, err_msg=name)
+    np.testing.assert_allclose(p.I_h + p.I_j, actual.I_h + actual.I_j, rtol=1e-3)
+    np.testing.assert_allclose(p.J_L1 + p.M_j * p.L1**2, actual.J_L1 + actual.M_j * actual.L1**2, rtol=1e-3)
+    assert set(fit.values) == set(PHYSICS_PARAMETERS) and set(fit.log_ratios) == set(FITTED_PARAMETERS)
+    predicted = one_step_predictions(lbmpc.FlexibleArm(p), run.x[:-1], run.u, 0.01)
+    np.testing.assert_allclose(predicted, run.x[1:], atol=1e-7)
+    # The inertias alone explain the friction with wrong physics: the fitted J_L1 + M_j L1^2 is far off.
+    wrong = fit_parameters(lbmpc.ArmParams(), [(run.x, run.u)], 0.01).params
+    assert abs((wrong.J_L1 + wrong.M_j * wrong.L1**2) / (actual.J_L1 + actual.M_j * actual.L1**2) - 1.0) > 0.05
+
+
+def test_friction_of_a_plant_without_it_is_fitted_near_zero():
+    actual = lbmpc.ArmParams().perturbed(0.2, seed=1)
+    plant = ActualPlant(actual, dt=0.01, noise_variance=0.0, seed=0)
+    run = simulate(plant, np.zeros(plant.nx), excitation(800, seed=3))
+    fit = fit_parameters(lbmpc.ArmParams(), [(run.x, run.u)], 0.01, names=FITTED_PARAMETERS + FRICTION_PARAMETERS)
+    for name in FRICTION_PARAMETERS:
+        assert 0.0 <= fit.values[name] < 1e-3, name
+    np.testing.assert_allclose(fit.params.m_L2, actual.m_L2, rtol=1e-3)
+
+
 def test_bad_arguments_name_themselves():
     x, u = np.zeros((3, 8)), np.zeros((2, 2))
     with pytest.raises(ValueError, match="names"):
         fit_parameters(lbmpc.ArmParams(), [(x, u)], 0.01, names=("L1",))
+    with pytest.raises(ValueError, match="names: expected distinct names"):
+        fit_parameters(lbmpc.ArmParams(), [(x, u)], 0.01, names=("EI", "EI"))
+    with pytest.raises(ValueError, match="friction_prior_std"):
+        fit_parameters(lbmpc.ArmParams(), [(x, u)], 0.01, friction_prior_std=-1.0)
     with pytest.raises(ValueError, match=r"trajectories\[0\]: expected x \(n\+1, nx\) and u \(n, 2\)"):
         fit_parameters(lbmpc.ArmParams(), [(x, np.zeros((3, 2)))], 0.01)
     with pytest.raises(ValueError, match="prior_std"):
