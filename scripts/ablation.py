@@ -85,6 +85,7 @@ RECIPES: dict[str, tuple[str, dict]] = {
     ),
 }
 
+CONTROLLERS = ("lbmpc", "mpc", "oracle")  # the oracle is absent for plant families without an exact one
 TABLES = {"levels": "circle", "heldout": "figure eight", "validation": "validation paths"}
 
 
@@ -106,36 +107,43 @@ def same_config(a, b) -> bool:
     return json.dumps(a.as_dict(), sort_keys=True) == json.dumps(b.as_dict(), sort_keys=True)
 
 
-def run_recipe(name: str, config, out: Path, progress: bool = False) -> dict:
-    """The results of `name` in out/name; reused when it, or another recipe's folder in out, has this config."""
+def run_recipe(name: str, config, out: Path, plants: list[str], progress: bool = False, workers: int = 1) -> dict:
+    """The results of `name` in out/name; reused when it, or another recipe's folder in out, has this config and
+    these plant families."""
     from lbmpc.config import Config
     from lbmpc.experiments import reproduce
 
     for stored in [out / name / "results.json", *sorted(out.glob("*/results.json"))]:
         if stored.exists():
             results = json.loads(stored.read_text())
-            if same_config(Config().with_values(results["config"]), config):  # keys added since take their defaults
+            same_plants = results.get("plant_families", ["parametric"]) == list(plants)
+            if same_plants and same_config(Config().with_values(results["config"]), config):  # new keys: defaults
                 return results
-    return reproduce(config, out / name, progress=progress)
+    return reproduce(config, out / name, progress=progress, plants=plants, workers=workers)
 
 
 def summarize(name: str, results: dict) -> list[dict]:
     rows = []
-    for table, trajectory in TABLES.items():
-        for level, entry in results.get(table, {}).items():
-            g = entry["gap_closed"]
-            rows.append(
-                {
-                    "recipe": name,
-                    "trajectory": trajectory,
-                    "level": level,
-                    "gap_closed": g,
-                    "rmse_mm": {c: 1e3 * entry[c]["rmse"] for c in ("lbmpc", "mpc", "oracle")},
-                    "lbmpc_step_us_mean": entry["lbmpc"]["step_us_mean"],
-                    "wall_time_s": results["wall_time_s"],
-                    "git_revision": results["git_revision"],
-                }
-            )
+    plants = results.get("plants", {"parametric": results})
+    for family, tables in plants.items():
+        for table, trajectory in TABLES.items():
+            for level, entry in tables.get(table, {}).items():
+                g = entry["gap_closed"]
+                rows.append(
+                    {
+                        "recipe": name,
+                        "family": family,
+                        "trajectory": trajectory,
+                        "level": level,
+                        "gap_closed": g,
+                        "rmse_mm": {
+                            c: 1e3 * entry[c]["rmse"] if c in entry else None for c in ("lbmpc", "mpc", "oracle")
+                        },
+                        "lbmpc_step_us_mean": entry["lbmpc"]["step_us_mean"],
+                        "wall_time_s": results["wall_time_s"],
+                        "git_revision": results["git_revision"],
+                    }
+                )
     return rows
 
 
@@ -146,17 +154,17 @@ def markdown(rows: list[dict], seeds: int) -> str:
     lines = [
         f"Seeds 0..{seeds - 1} per level; G = (RMSE nominal MPC - RMSE LB-MPC) / (RMSE nominal MPC - RMSE oracle).",
         "",
-        "| recipe | trajectory | level | G mean +- std (min .. max) | beats MPC | worst LB-MPC / MPC | "
+        "| recipe | plant family | trajectory | level | G mean +- std (min .. max) | beats MPC | worst LB-MPC / MPC | "
         "RMSE LB-MPC / MPC / oracle [mm] | revision |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         g, e = r["gap_closed"], r["rmse_mm"]
+        oracle = "none" if e["oracle"] is None else f"{e['oracle']:.2f}"
         lines.append(
-            f"| {r['recipe']} | {r['trajectory']} | {r['level']} | {num(g['mean'])} +- {num(g['std'])} "
-            f"({num(g['min'])} .. {num(g['max'])}) | {g['lbmpc_beats_mpc']} of {g['runs']} | "
-            f"{g['worst_lbmpc_over_mpc']:.2f} | {e['lbmpc']:.2f} / {e['mpc']:.2f} / {e['oracle']:.2f} | "
-            f"`{r['git_revision']}` |"
+            f"| {r['recipe']} | {r['family']} | {r['trajectory']} | {r['level']} | {num(g['mean'])} +- "
+            f"{num(g['std'])} ({num(g['min'])} .. {num(g['max'])}) | {g['lbmpc_beats_mpc']} of {g['runs']} | "
+            f"{g['worst_lbmpc_over_mpc']:.2f} | {e['lbmpc']:.2f} / {e['mpc']:.2f} / {oracle} | `{r['git_revision']}` |"
         )
     return "\n".join(lines) + "\n"
 
@@ -168,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", choices=sorted(RECIPES), default=None, help="these recipes only")
     parser.add_argument("--trajectories", choices=("evaluation", "validation"), default="evaluation")
     parser.add_argument("--out", type=Path, default=REPO / "results" / "ablation")
+    parser.add_argument("--plants", nargs="+", default=["parametric"], metavar="FAMILY",
+                        help="plant families (lbmpc reproduce --plants; default: parametric)")  # fmt: skip
+    parser.add_argument("--workers", type=int, default=1, help="worker processes per recipe (default 1)")
     parser.add_argument("--progress", action="store_true", help="progress bars of every run, not only per recipe")
     args = parser.parse_args(argv)
     if args.seeds < 1:
@@ -177,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name in tqdm(names, desc="recipes", unit="recipe"):
         config = recipe_config(name, args.seeds, args.trajectories, args.levels)
-        rows += summarize(name, run_recipe(name, config, args.out, args.progress))
+        rows += summarize(name, run_recipe(name, config, args.out, args.plants, args.progress, args.workers))
     (args.out / "ablation.json").write_text(json.dumps({"recipes": {n: RECIPES[n][0] for n in names}, "rows": rows},
                                                        indent=2) + "\n")  # fmt: skip
     table = markdown(rows, args.seeds)

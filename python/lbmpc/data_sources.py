@@ -31,12 +31,12 @@ VALIDATION_SEED_OFFSET = 30_000
 
 
 def plant_effects(config: Config, level: float, seed: int):
-    """The unmodeled effects of the actual plant of (level, seed) for [plant] family (None for "parametric")."""
-    if config.plant.family == "parametric":
-        return None
-    from lbmpc.plant_effects import draw_effects
+    """The unmodeled effects of the actual plant of (level, seed) for [plant] family (None for "parametric" and
+    whenever the effects are all zero, as at level 0: then the plant is exactly the parametric one)."""
+    from lbmpc.plant_effects import PlantEffects, draw_effects
 
-    return draw_effects(config.plant.family, level, seed)
+    effects = draw_effects(config.plant.family, level, seed)
+    return None if effects == PlantEffects() else effects
 
 
 def actual_plant(config: Config, actual_params, effects, noise_seed: int, noise_variance: float | None = None):
