@@ -152,6 +152,8 @@ def _parse_set(items: list[str] | None) -> dict[str, dict]:
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    from lbmpc.config import PLANT_FAMILIES
+
     p = sub.add_parser(
         "reproduce",
         help="the paper's Sec. IV: LB-MPC, nominal MPC, feedback and the oracle at each uncertainty level (Figs. 5-8)",
@@ -166,6 +168,13 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="small network, 3 s runs, one level: a smoke test")
     p.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE", help="override one key of the config "
                    "(TOML syntax, e.g. --set model.kind='\"linear\"' or --set data.rounds=1); repeatable")  # fmt: skip
+    p.add_argument("--plants", nargs="+", default=None, metavar="FAMILY",
+                   help=f"plant families to run, from {', '.join(PLANT_FAMILIES)} (default: [plant] family, "
+                   "parametric)")  # fmt: skip
+    p.add_argument("--workers", type=int, default=None, help="local worker processes for the independent runs "
+                   "(default: one per core; 1: in this process)")  # fmt: skip
+    p.add_argument("--ray-address", default=None, help="run on the Ray cluster at this address instead ('local': a "
+                   "local Ray instance; needs pip install 'lbmpc[ray]')")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=_run_reproduce)
@@ -176,13 +185,16 @@ def _run_reproduce(args: argparse.Namespace) -> int:
 
     config = load_config(args.config, quick=args.quick, levels=args.levels, seeds=args.seeds,
                          overrides=_parse_set(args.set))  # fmt: skip
-    results = reproduce(config, args.out, progress=not args.quiet)
-    for table, title in TABLE_TITLES.items():
-        for level, entry in results.get(table, {}).items():
-            row = ", ".join(f"{name} {1e3 * entry[name]['rmse']:.2f} mm" for name in ("lbmpc", "mpc", "feedback",
-                                                                                       "oracle"))  # fmt: skip
-            gap = entry["gap_closed"]["mean"]
-            print(f"{title}, uncertainty {level}: tip RMSE {row}; gap closed {'n/a' if gap is None else f'{gap:.2f}'}")
+    results = reproduce(config, args.out, progress=not args.quiet, plants=args.plants, workers=args.workers,
+                        ray_address=args.ray_address)  # fmt: skip
+    for family, tables in results["plants"].items():
+        for table, title in TABLE_TITLES.items():
+            for level, entry in tables.get(table, {}).items():
+                names = [n for n in ("lbmpc", "mpc", "feedback", "oracle") if n in entry]
+                row = ", ".join(f"{name} {1e3 * entry[name]['rmse']:.2f} mm" for name in names)
+                gap = entry["gap_closed"]["mean"]
+                print(f"{family}, {title}, uncertainty {level}: tip RMSE {row}; gap closed "
+                      f"{'n/a' if gap is None else f'{gap:.2f}'}")  # fmt: skip
     print(
         f"wrote {args.out / 'results.json'}, {args.out / 'report.md'} and the figures in {results['wall_time_s']:.0f} s"
     )

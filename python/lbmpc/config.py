@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 
 from lbmpc._core import FEATURE_SETS, LSTM_LIMITS, MpcSettings
 from lbmpc.baselines import FeedbackSettings
+from lbmpc.plant_effects import FAMILIES as PLANT_FAMILIES
 
 __all__ = [
     "FIT_TABLES",
@@ -164,6 +165,14 @@ class PlantTable(Table):
     n_modes: int = key(2, integers(1, 4), "assumed modes of the flexible link")
     noise_variance: float = key(0.2, NON_NEGATIVE, "joint-torque noise variance [(N m)^2], held over one sample")
     substeps: int = key(1, integers(1, 100), "RK4 substeps per sample (plant and nominal model)")
+    family: str = key(
+        "parametric", one_of(*PLANT_FAMILIES),
+        "unmodeled effects of the actual plant (lbmpc.plant_effects): parametric (none), friction, actuator, "
+        "backlash, tilt or full (all of them)",
+    )  # fmt: skip
+    effect_substeps: int = key(
+        10, integers(1, 1000), "RK4 substeps per sample of a plant with unmodeled effects (the effects are stiffer)"
+    )
 
 
 @dataclass(frozen=True)
