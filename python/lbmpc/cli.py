@@ -103,9 +103,15 @@ def _run_fit(args: argparse.Namespace) -> int:
         model = learn(config, config.plant.uncertainty, config.training.seed, args.out, progress=not args.quiet)
         metrics, kind = model.metrics, model.kind
     summary = _fit_summary(config.training.seed, metrics)
-    files = {"lstm": "model.safetensors", "linear": "linear_residual.npz", "parametric": "parameters.json"}
-    print(f"wrote {args.out / files[kind]}, {args.out / 'fit_metrics.json'} and "
+    files = {"lstm": ["model.safetensors"], "linear": ["linear_residual.npz"], "parametric": ["parameters.json"],
+             "physics": ["parameters.json"], "hybrid": ["parameters.json", "linear_residual.npz"]}  # fmt: skip
+    written = [args.out / name for name in files.get(metrics.get("fitted_kind", kind), [])]
+    print(f"wrote {', '.join(map(str, [*written, args.out / 'fit_metrics.json']))} and "
           f"{args.out / 'fig5_residuals.png'} in {metrics['wall_time_s']:.1f} s")  # fmt: skip
+    if "gate" in metrics:
+        print(f"validation gate: {metrics['gate']['reason']}")
+    elif args.data:
+        print("validation gate: not run (it tracks validation paths on the plant, which logged data do not give)")
     if summary["r2_vs_noise_free"] is not None:
         print("R^2 against the noise-free residual per state component: "
               + ", ".join(f"{r:.3f}" for r in summary["r2_vs_noise_free"]))  # fmt: skip

@@ -54,6 +54,40 @@ def test_record_applies_the_inputs_to_a_plain_plant_class_as_its_closed_form():
         record(LinearPlant(a, b), x0, inputs)
 
 
+class BrokenPlant:
+    def __init__(self, result):
+        self.result, self.dt = result, 0.01
+
+    def step(self, x, u):
+        return self.result
+
+
+@pytest.mark.parametrize(
+    ("plant", "x0", "inputs", "message"),
+    [
+        (LinearPlant(np.eye(2), np.eye(2)), [[0.0, 0.0]], np.zeros((3, 2)), r"x0: expected a finite 1-D array \(nx,\)"),
+        (LinearPlant(np.eye(2), np.eye(2)), [0.0, np.nan], np.zeros((3, 2)), r"x0: expected a finite 1-D array"),
+        (LinearPlant(np.eye(2), np.eye(2)), [0.0, 0.0], np.zeros(3), r"inputs: expected a finite array of shape"),
+        (
+            LinearPlant(np.eye(2), np.eye(2)),
+            [0.0, 0.0],
+            np.zeros((0, 2)),
+            r"inputs: .* with n >= 1, got shape \(0, 2\)",
+        ),
+        (BrokenPlant([0.0, np.inf]), [0.0, 0.0], np.zeros((3, 2)), r"BrokenPlant.step at sample 0: .* with NaN or inf"),
+        (
+            BrokenPlant([0.0]),
+            [0.0, 0.0],
+            np.zeros((3, 2)),
+            r"expected a finite state of shape \(2,\), got shape \(1,\)",
+        ),
+    ],
+)
+def test_record_refuses_bad_arguments_and_bad_plant_states(plant, x0, inputs, message):
+    with pytest.raises(ValueError, match=message):
+        record(plant, x0, inputs, dt=0.01)
+
+
 def test_actual_plant_is_a_plant_and_record_uses_its_dt():
     params = lbmpc.ArmParams().perturbed(0.2, 0)
     inputs = paper_excitation(20, 0.02)
@@ -234,6 +268,7 @@ def test_every_bad_log_stops_with_the_file_and_the_problem(tmp_path, write, mess
     ("name", "content", "message"),
     [
         ("missing.npz", None, "no such file"),
+        ("folder.csv", "dir", "not a file"),
         ("run.txt", b"t,x0,u0\n", "unknown suffix '.txt': expected .npz or .csv"),
         ("empty.npz", b"", "the file is empty"),
         ("empty.csv", b"", "the file is empty"),
@@ -242,7 +277,9 @@ def test_every_bad_log_stops_with_the_file_and_the_problem(tmp_path, write, mess
 )
 def test_files_that_are_not_logs_stop_with_their_name(tmp_path, name, content, message):
     path = tmp_path / name
-    if content is not None:
+    if content == "dir":
+        path.mkdir()
+    elif content is not None:
         path.write_bytes(content)
     with pytest.raises(ValueError, match="^" + str(path).replace("\\", "\\\\") + ": ") as error:
         load_runs([path])
