@@ -1,7 +1,9 @@
 #include <pybind11/eigen.h>
 #include <pybind11/stl.h>
 
+#include <iterator>
 #include <sstream>
+#include <string>
 
 #include "lbmpc/arm.hpp"
 #include "lbmpc/inverse_kinematics.hpp"
@@ -12,28 +14,90 @@ namespace lbmpc::bindings {
 
 namespace {
 
+/// The friction, gravity and c_L1 fields in declaration order: keyword, member, documentation.
+struct EffectField {
+  const char* name;
+  double ArmParams::*member;
+  const char* doc;
+};
+
+const EffectField kEffectFields[] = {
+    {"viscous_1", &ArmParams::viscous_1, "viscous friction coefficient of joint 1 [N m s/rad], >= 0"},
+    {"viscous_2", &ArmParams::viscous_2, "viscous friction coefficient of joint 2 [N m s/rad], >= 0"},
+    {"coulomb_1", &ArmParams::coulomb_1, "Coulomb friction torque of joint 1 [N m], >= 0"},
+    {"coulomb_2", &ArmParams::coulomb_2, "Coulomb friction torque of joint 2 [N m], >= 0"},
+    {"stribeck_1", &ArmParams::stribeck_1, "breakaway friction of joint 1 in excess of Coulomb at zero speed [N m], >= 0"},
+    {"stribeck_2", &ArmParams::stribeck_2, "breakaway friction of joint 2 in excess of Coulomb at zero speed [N m], >= 0"},
+    {"stribeck_velocity", &ArmParams::stribeck_velocity, "Stribeck velocity v_s [rad/s], > 0"},
+    {"friction_smoothing", &ArmParams::friction_smoothing, "width eps of the smooth sign tanh(w / eps) [rad/s], > 0"},
+    {"gravity_x", &ArmParams::gravity_x, "in-plane gravity along the base x axis (link 1 at theta1 = 0) [m/s^2]"},
+    {"gravity_y", &ArmParams::gravity_y, "in-plane gravity along the base y axis [m/s^2]"},
+    {"c_L1", &ArmParams::c_L1, "distance of link 1's centre of mass from joint 1 [m], >= 0 (gravity only)"},
+};
+constexpr std::size_t kBaseStateSize = 12;
+constexpr std::size_t kStateSize = kBaseStateSize + std::size(kEffectFields);
+
+bool effects_at_defaults(const ArmParams& p) {
+  const ArmParams defaults;
+  for (const EffectField& field : kEffectFields)
+    if (p.*field.member != defaults.*field.member) return false;
+  return true;
+}
+
+/// The keyword form; the friction, gravity and c_L1 fields only when one differs from its default.
 std::string params_repr(const ArmParams& p) {
   std::ostringstream s;
   s.precision(17);
   s << "ArmParams(L1=" << p.L1 << ", m_L1=" << p.m_L1 << ", J_L1=" << p.J_L1 << ", I_h=" << p.I_h
     << ", rhoA=" << p.rhoA << ", EI=" << p.EI << ", M_j=" << p.M_j << ", I_j=" << p.I_j << ", L2=" << p.L2
-    << ", m_L2=" << p.m_L2 << ", n_modes=" << p.n_modes << ", damping_ratio=" << p.damping_ratio << ")";
+    << ", m_L2=" << p.m_L2 << ", n_modes=" << p.n_modes << ", damping_ratio=" << p.damping_ratio;
+  if (!effects_at_defaults(p))
+    for (const EffectField& field : kEffectFields) s << ", " << field.name << "=" << p.*field.member;
+  s << ")";
   return s.str();
 }
 
+/// The 12 base values in constructor order, then the effect fields.
 py::tuple params_state(const ArmParams& p) {
-  return py::make_tuple(p.L1, p.m_L1, p.J_L1, p.I_h, p.rhoA, p.EI, p.M_j, p.I_j, p.L2, p.m_L2, p.n_modes,
-                        p.damping_ratio);
+  py::tuple t(kStateSize);
+  const py::tuple base = py::make_tuple(p.L1, p.m_L1, p.J_L1, p.I_h, p.rhoA, p.EI, p.M_j, p.I_j, p.L2, p.m_L2,
+                                        p.n_modes, p.damping_ratio);
+  for (std::size_t k = 0; k < kBaseStateSize; ++k) t[k] = base[k];
+  for (std::size_t k = 0; k < std::size(kEffectFields); ++k) t[kBaseStateSize + k] = p.*kEffectFields[k].member;
+  return t;
+}
+
+/// From params_state(), or from the 12-value state of parameters pickled before the effect fields existed.
+ArmParams params_from_state(const py::tuple& t) {
+  if (t.size() != kBaseStateSize && t.size() != kStateSize) {
+    throw py::value_error("ArmParams pickle: expected a tuple of " + std::to_string(kStateSize) + " (or " +
+                          std::to_string(kBaseStateSize) + ") values, got " + std::to_string(t.size()));
+  }
+  ArmParams p;
+  double* const base[] = {&p.L1, &p.m_L1, &p.J_L1, &p.I_h, &p.rhoA, &p.EI, &p.M_j, &p.I_j, &p.L2, &p.m_L2};
+  for (std::size_t k = 0; k < std::size(base); ++k) *base[k] = t[k].cast<double>();
+  p.n_modes = t[10].cast<int>();
+  p.damping_ratio = t[11].cast<double>();
+  if (t.size() == kStateSize)
+    for (std::size_t k = 0; k < std::size(kEffectFields); ++k)
+      p.*kEffectFields[k].member = t[kBaseStateSize + k].cast<double>();
+  p.validate();
+  return p;
 }
 
 bool params_equal(const ArmParams& a, const ArmParams& b) {
-  return a.L1 == b.L1 && a.m_L1 == b.m_L1 && a.J_L1 == b.J_L1 && a.I_h == b.I_h && a.rhoA == b.rhoA &&
-         a.EI == b.EI && a.M_j == b.M_j && a.I_j == b.I_j && a.L2 == b.L2 && a.m_L2 == b.m_L2 &&
-         a.n_modes == b.n_modes && a.damping_ratio == b.damping_ratio;
+  bool equal = a.L1 == b.L1 && a.m_L1 == b.m_L1 && a.J_L1 == b.J_L1 && a.I_h == b.I_h && a.rhoA == b.rhoA &&
+               a.EI == b.EI && a.M_j == b.M_j && a.I_j == b.I_j && a.L2 == b.L2 && a.m_L2 == b.m_L2 &&
+               a.n_modes == b.n_modes && a.damping_ratio == b.damping_ratio;
+  for (const EffectField& field : kEffectFields) equal = equal && a.*field.member == b.*field.member;
+  return equal;
 }
 
 ArmParams make_params(double L1, double m_L1, double J_L1, double I_h, double rhoA, double EI, double M_j, double I_j,
-                      double L2, double m_L2, int n_modes, double damping_ratio) {
+                      double L2, double m_L2, int n_modes, double damping_ratio, double viscous_1, double viscous_2,
+                      double coulomb_1, double coulomb_2, double stribeck_1, double stribeck_2,
+                      double stribeck_velocity, double friction_smoothing, double gravity_x, double gravity_y,
+                      double c_L1) {
   ArmParams p;
   p.L1 = L1;
   p.m_L1 = m_L1;
@@ -47,8 +111,33 @@ ArmParams make_params(double L1, double m_L1, double J_L1, double I_h, double rh
   p.m_L2 = m_L2;
   p.n_modes = n_modes;
   p.damping_ratio = damping_ratio;
+  p.viscous_1 = viscous_1;
+  p.viscous_2 = viscous_2;
+  p.coulomb_1 = coulomb_1;
+  p.coulomb_2 = coulomb_2;
+  p.stribeck_1 = stribeck_1;
+  p.stribeck_2 = stribeck_2;
+  p.stribeck_velocity = stribeck_velocity;
+  p.friction_smoothing = friction_smoothing;
+  p.gravity_x = gravity_x;
+  p.gravity_y = gravity_y;
+  p.c_L1 = c_L1;
   p.validate();
   return p;
+}
+
+/// A C-contiguous (rows, cols) float64 array with finite values; rows < 0: any number of rows (also 0).
+DoubleArray batch_array(const py::handle& obj, const char* name, py::ssize_t rows, py::ssize_t cols,
+                        const char* rows_name) {
+  DoubleArray a = to_double_array(obj, name);
+  if (a.ndim() != 2 || (rows >= 0 && a.shape(0) != rows) || a.shape(1) != cols) {
+    std::ostringstream s;
+    s << name << ": expected shape (" << (rows >= 0 ? std::to_string(rows) + " = " + rows_name : std::string("n"))
+      << ", " << cols << "), got " << shape_string(a);
+    throw py::value_error(s.str());
+  }
+  require_finite(a.data(), a.size(), name);
+  return a;
 }
 
 }  // namespace
@@ -62,9 +151,17 @@ void bind_arm(py::module_& m) {
            py::arg("J_L1") = nominal.J_L1, py::arg("I_h") = nominal.I_h, py::arg("rhoA") = nominal.rhoA,
            py::arg("EI") = nominal.EI, py::arg("M_j") = nominal.M_j, py::arg("I_j") = nominal.I_j,
            py::arg("L2") = nominal.L2, py::arg("m_L2") = nominal.m_L2, py::arg("n_modes") = nominal.n_modes,
-           py::arg("damping_ratio") = nominal.damping_ratio, "Validated parameters (ValueError when out of range).")
+           py::arg("damping_ratio") = nominal.damping_ratio, py::arg("viscous_1") = nominal.viscous_1,
+           py::arg("viscous_2") = nominal.viscous_2, py::arg("coulomb_1") = nominal.coulomb_1,
+           py::arg("coulomb_2") = nominal.coulomb_2, py::arg("stribeck_1") = nominal.stribeck_1,
+           py::arg("stribeck_2") = nominal.stribeck_2, py::arg("stribeck_velocity") = nominal.stribeck_velocity,
+           py::arg("friction_smoothing") = nominal.friction_smoothing, py::arg("gravity_x") = nominal.gravity_x,
+           py::arg("gravity_y") = nominal.gravity_y, py::arg("c_L1") = nominal.c_L1,
+           "Validated parameters (ValueError when out of range). Joint friction of joint j at the joint rate w: "
+           "viscous_j w + (coulomb_j + stribeck_j exp(-(w / stribeck_velocity)^2)) tanh(w / friction_smoothing); "
+           "gravity (gravity_x, gravity_y) in the base frame. The defaults are without friction and gravity.")
       .def_readwrite("L1", &ArmParams::L1, "length of rigid link 1 [m]")
-      .def_readwrite("m_L1", &ArmParams::m_L1, "mass of link 1 [kg] (enters only through J_L1)")
+      .def_readwrite("m_L1", &ArmParams::m_L1, "mass of link 1 [kg] (enters the inertia only through J_L1)")
       .def_readwrite("J_L1", &ArmParams::J_L1, "inertia of link 1 about joint 1 [kg m^2]")
       .def_readwrite("I_h", &ArmParams::I_h, "hub inertia of link 2 about joint 2 [kg m^2]")
       .def_readwrite("rhoA", &ArmParams::rhoA, "mass per length of the flexible link [kg/m]")
@@ -75,6 +172,19 @@ void bind_arm(py::module_& m) {
       .def_readwrite("m_L2", &ArmParams::m_L2, "payload point mass at the tip [kg]")
       .def_readwrite("n_modes", &ArmParams::n_modes, "assumed modes of the flexible link, 1..4")
       .def_readwrite("damping_ratio", &ArmParams::damping_ratio, "modal damping ratio [-], >= 0")
+      .def_readwrite("viscous_1", &ArmParams::viscous_1, kEffectFields[0].doc)
+      .def_readwrite("viscous_2", &ArmParams::viscous_2, kEffectFields[1].doc)
+      .def_readwrite("coulomb_1", &ArmParams::coulomb_1, kEffectFields[2].doc)
+      .def_readwrite("coulomb_2", &ArmParams::coulomb_2, kEffectFields[3].doc)
+      .def_readwrite("stribeck_1", &ArmParams::stribeck_1, kEffectFields[4].doc)
+      .def_readwrite("stribeck_2", &ArmParams::stribeck_2, kEffectFields[5].doc)
+      .def_readwrite("stribeck_velocity", &ArmParams::stribeck_velocity, kEffectFields[6].doc)
+      .def_readwrite("friction_smoothing", &ArmParams::friction_smoothing, kEffectFields[7].doc)
+      .def_readwrite("gravity_x", &ArmParams::gravity_x, kEffectFields[8].doc)
+      .def_readwrite("gravity_y", &ArmParams::gravity_y, kEffectFields[9].doc)
+      .def_readwrite("c_L1", &ArmParams::c_L1, kEffectFields[10].doc)
+      .def("has_friction", &ArmParams::has_friction, "any joint friction coefficient nonzero")
+      .def("has_gravity", &ArmParams::has_gravity, "any gravity component nonzero")
       .def("validate", &ArmParams::validate, "ValueError naming the first parameter out of range.")
       .def("perturbed", &ArmParams::perturbed, py::arg("level"), py::arg("seed"),
            "Copy with every inertial and stiffness parameter scaled by (1 +- level), signs drawn from seed.")
@@ -82,12 +192,7 @@ void bind_arm(py::module_& m) {
       .def("__repr__", &params_repr)
       .def("__eq__", [](const ArmParams& a, const ArmParams& b) { return params_equal(a, b); }, py::is_operator())
       .def("__ne__", [](const ArmParams& a, const ArmParams& b) { return !params_equal(a, b); }, py::is_operator())
-      .def(py::pickle(&params_state, [](const py::tuple& t) {
-        if (t.size() != 12) throw py::value_error("ArmParams pickle: expected a 12-tuple");
-        return make_params(t[0].cast<double>(), t[1].cast<double>(), t[2].cast<double>(), t[3].cast<double>(),
-                           t[4].cast<double>(), t[5].cast<double>(), t[6].cast<double>(), t[7].cast<double>(),
-                           t[8].cast<double>(), t[9].cast<double>(), t[10].cast<int>(), t[11].cast<double>());
-      }));
+      .def(py::pickle(&params_state, &params_from_state));
 
   py::class_<FlexibleArm>(m, "FlexibleArm",
                           "Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m], x = [q, qd], "
@@ -124,6 +229,22 @@ void bind_arm(py::module_& m) {
           },
           py::arg("x"), py::arg("u"), py::arg("dt"), py::arg("substeps") = 1, "RK4 step of length dt [s], (nx,)")
       .def(
+          "step_batch",
+          [](const FlexibleArm& a, const py::object& X, const py::object& U, double dt, int substeps) {
+            const DoubleArray states = batch_array(X, "X", -1, a.nx(), "");
+            const DoubleArray inputs = batch_array(U, "U", states.shape(0), a.nu(), "the rows of X");
+            const Eigen::Map<const FlexibleArm::RowMatrix> x(states.data(), states.shape(0), a.nx());
+            const Eigen::Map<const FlexibleArm::RowMatrix> u(inputs.data(), inputs.shape(0), a.nu());
+            FlexibleArm::RowMatrix next;
+            {
+              py::gil_scoped_release release;
+              next = a.step_batch(x, u, dt, substeps);
+            }
+            return next;
+          },
+          py::arg("X"), py::arg("U"), py::arg("dt"), py::arg("substeps") = 1,
+          "step() of every row: X (n, nx) states, U (n, 2) inputs -> (n, nx) next states; the GIL is released")
+      .def(
           "linearize",
           [](const FlexibleArm& a, const py::object& x, const py::object& u, double dt, int substeps) {
             Eigen::MatrixXd A, B;
@@ -142,7 +263,7 @@ void bind_arm(py::module_& m) {
           py::arg("x"), "d tip_position / dx, (2, nx)")
       .def(
           "energy", [](const FlexibleArm& a, const py::object& x) { return a.energy(to_vector(x, "x", a.nx())); },
-          py::arg("x"), "T + V [J]")
+          py::arg("x"), "T + V [J]: kinetic, elastic and (with gravity) gravitational energy")
       .def("__repr__", [](const FlexibleArm& a) { return "FlexibleArm(" + params_repr(a.params()) + ")"; });
 
   m.def(

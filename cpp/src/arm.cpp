@@ -56,8 +56,8 @@ decltype(auto) with_positions(int n_modes, F&& f) {
 }  // namespace
 
 /// The arm's equations for NQ = 2 + n_modes positions with fixed-size types (docs/model.md): M(q), h(q, qd), the
-/// state derivative, and its exact Jacobians written out by hand (M depends on theta2 and the modal coordinates
-/// only; h is quadratic in the rates).
+/// joint friction and gravity, the state derivative, and its exact Jacobians written out by hand (M depends on
+/// theta2 and the modal coordinates only; h is quadratic in the rates).
 template <int NQ>
 class ArmKernel {
  public:
@@ -78,7 +78,10 @@ class ArmKernel {
         moment_shape_(beam_.moment_shape.data()),
         modal_mass_(beam_.modal_mass.data()),
         stiffness_(arm.stiffness_.data() + 2 * NQ + 2, Eigen::OuterStride<>(NQ)),
-        damping_(arm.damping_.data() + 2 * NQ + 2, Eigen::OuterStride<>(NQ)) {}
+        damping_(arm.damping_.data() + 2 * NQ + 2, Eigen::OuterStride<>(NQ)),
+        has_friction_(arm.has_friction_),
+        has_gravity_(arm.has_gravity_),
+        lumped_moment_(p_.m_L1 * p_.c_L1 + (p_.M_j + beam_.mass) * p_.L1) {}
 
   /// The terms of M and h shared by both (c = cos theta2, s = sin theta2, the modal sums).
   struct Terms {
@@ -128,13 +131,83 @@ class ArmKernel {
     h.template tail<kModes>() = (p_.L1 * t.s * w1 * w1) * mass_shape_ - (w * w) * t.modal_momentum;
   }
 
-  /// The generalized force B u - h - K q - D qd.
+  /// Friction torque tau_f(w) of one joint at joint rate w [rad/s] and its derivative d tau_f / d w.
+  void joint_friction(double w, double viscous, double coulomb, double stribeck, double& tau, double& slope) const {
+    const double r = w / p_.stribeck_velocity, breakaway = stribeck * std::exp(-r * r);
+    const double sign = std::tanh(w / p_.friction_smoothing), level = coulomb + breakaway;
+    tau = viscous * w + level * sign;
+    slope = viscous + level * (1.0 - sign * sign) / p_.friction_smoothing -
+            (2.0 * r / p_.stribeck_velocity) * breakaway * sign;
+  }
+
+  /// tau_f of both joints at the joint rates qd[0], qd[1] and the diagonal of its Jacobian.
+  void friction(const Positions& qd, Input& tau, Input& slope) const {
+    joint_friction(qd[0], p_.viscous_1, p_.coulomb_1, p_.stribeck_1, tau[0], slope[0]);
+    joint_friction(qd[1], p_.viscous_2, p_.coulomb_2, p_.stribeck_2, tau[1], slope[1]);
+  }
+
+  /// Gravity: the first moment of all masses is P(q) = lumped e(theta1) + R(phi) [S1, a'delta] (lumped = m_L1 c_L1
+  /// + (M_j + m_b) L1, e(t) = [cos t, sin t]) and V = -g . P. With C(t) = g . e(t) and its derivative
+  /// D(t) = g . e'(t): V = -(lumped C(theta1) + S1 C(phi) + a'delta D(phi)).
+  struct GravityTerms {
+    double C1, D1;  // C(theta1), D(theta1)
+    double Cp, Dp;  // C(phi), D(phi)
+    double deflection_moment;  // a'delta
+  };
+
+  GravityTerms gravity_terms(const Positions& q) const {
+    const double c1 = std::cos(q[0]), s1 = std::sin(q[0]), phi = q[0] + q[1];
+    const double cp = std::cos(phi), sp = std::sin(phi), gx = p_.gravity_x, gy = p_.gravity_y;
+    return {gx * c1 + gy * s1, gy * c1 - gx * s1, gx * cp + gy * sp, gy * cp - gx * sp,
+            mass_shape_.dot(q.template tail<kModes>())};
+  }
+
+  double gravity_potential(const GravityTerms& g) const {
+    return -(lumped_moment_ * g.C1 + beam_.first_moment * g.Cp + g.deflection_moment * g.Dp);
+  }
+
+  /// dV/dq.
+  void gravity_gradient(const GravityTerms& g, Positions& gradient) const {
+    const double link2 = g.deflection_moment * g.Cp - beam_.first_moment * g.Dp;
+    gradient[0] = link2 - lumped_moment_ * g.D1;
+    gradient[1] = link2;
+    gradient.template tail<kModes>() = -g.Dp * mass_shape_;
+  }
+
+  /// G(:, positions) += d^2 V / dq^2 (zero on the modal block).
+  template <class Jacobian>
+  void add_gravity_hessian(const GravityTerms& g, Jacobian& G) const {
+    const double link2 = beam_.first_moment * g.Cp + g.deflection_moment * g.Dp;
+    G(0, 0) += lumped_moment_ * g.C1 + link2;
+    G(0, 1) += link2;
+    G(1, 0) += link2;
+    G(1, 1) += link2;
+    for (int i = 0; i < kModes; ++i) {
+      const double mode = mass_shape_[i] * g.Cp;
+      G(0, 2 + i) += mode;
+      G(1, 2 + i) += mode;
+      G(2 + i, 0) += mode;
+      G(2 + i, 1) += mode;
+    }
+  }
+
+  /// The generalized force B (u - tau_f) - h - K q - D qd - dV/dq.
   void force(const Terms& t, const State& x, const Input& u, Positions& f) const {
     bias(t, x.template tail<NQ>(), f);
     f = -f;
     f.template head<2>() += u;
     f.template tail<kModes>().noalias() -= stiffness_ * x.template segment<kModes>(2);
     f.template tail<kModes>().noalias() -= damping_ * x.template tail<kModes>();
+    if (has_friction_) {
+      Input tau, slope;
+      friction(x.template tail<NQ>(), tau, slope);
+      f.template head<2>() -= tau;
+    }
+    if (has_gravity_) {
+      Positions gradient;
+      gravity_gradient(gravity_terms(x.template head<NQ>()), gradient);
+      f -= gradient;
+    }
   }
 
   void dynamics(const State& x, const Input& u, State& xdot) const {
@@ -160,7 +233,8 @@ class ArmKernel {
     Positions a = f;
     factor.solve_in_place(a);
 
-    // G = d(M a + h + K q + D qd) / d[q, qd] at fixed a (NQ x NX); column 0 (theta1) is zero.
+    // G = d(M a + h + K q + D qd + B tau_f + dV/dq) / d[q, qd] at fixed a (NQ x NX); without gravity column 0
+    // (theta1) is zero.
     Eigen::Matrix<double, NQ, NX> G = Eigen::Matrix<double, NQ, NX>::Zero();
     const double L1 = p_.L1, w1 = qd[0], w2 = qd[1], w = w1 + w2;
     const auto delta_rate = qd.template tail<kModes>();
@@ -197,6 +271,13 @@ class ArmKernel {
       G(1, NQ + 2 + k) = 2.0 * t.modal_momentum[k] * w;
     }
     G.template block<kModes, kModes>(2, NQ + 2) = damping_;
+    if (has_friction_) {
+      Input tau, slope;
+      friction(qd, tau, slope);
+      G(0, NQ) += slope[0];
+      G(1, NQ + 1) += slope[1];
+    }
+    if (has_gravity_) add_gravity_hessian(gravity_terms(q), G);
 
     xdot.template head<NQ>() = qd;
     xdot.template tail<NQ>() = a;
@@ -229,9 +310,12 @@ class ArmKernel {
   Eigen::Map<const Eigen::Matrix<double, kModes, kModes>> modal_mass_;
   // The modal blocks of K and D (their joint rows and columns are zero).
   Eigen::Map<const Eigen::Matrix<double, kModes, kModes>, 0, Eigen::OuterStride<>> stiffness_, damping_;
+  bool has_friction_, has_gravity_;
+  double lumped_moment_;  // m_L1 c_L1 + (M_j + m_b) L1 [kg m]: first moment of the masses on the theta1 axis
 };
 
-FlexibleArm::FlexibleArm(const ArmParams& params) : params_(params) {
+FlexibleArm::FlexibleArm(const ArmParams& params)
+    : params_(params), has_friction_(params.has_friction()), has_gravity_(params.has_gravity()) {
   params_.validate();
   const int m = params_.n_modes;
   const CantileverModes modes(params_.L2, params_.m_L2 / (params_.rhoA * params_.L2), m);
@@ -315,6 +399,38 @@ void FlexibleArm::linearize_into(const Eigen::Ref<const Eigen::VectorXd>& x,
   });
 }
 
+void FlexibleArm::step_batch_into(const Eigen::Ref<const RowMatrix>& X, const Eigen::Ref<const RowMatrix>& U,
+                                  double dt, int substeps, Eigen::Ref<RowMatrix> X_next) const {
+  with_positions(params_.n_modes, [&](auto positions) {
+    using Kernel = ArmKernel<decltype(positions)::value>;
+    const Kernel kernel(*this);
+    typename Kernel::State x, next;
+    typename Kernel::Input u;
+    for (Eigen::Index row = 0; row < X.rows(); ++row) {
+      x = X.row(row).transpose();
+      u = U.row(row).transpose();
+      kernel.step(x, u, dt, substeps, next);
+      X_next.row(row) = next.transpose();
+    }
+  });
+}
+
+FlexibleArm::RowMatrix FlexibleArm::step_batch(const Eigen::Ref<const RowMatrix>& X,
+                                               const Eigen::Ref<const RowMatrix>& U, double dt, int substeps) const {
+  if (X.cols() != nx() || U.cols() != nu() || U.rows() != X.rows()) {
+    std::ostringstream s;
+    s << "step_batch: expected X (n, " << nx() << ") and U (n, " << nu() << ") with the same n, got X (" << X.rows()
+      << ", " << X.cols() << ") and U (" << U.rows() << ", " << U.cols() << ")";
+    throw std::invalid_argument(s.str());
+  }
+  if (!X.allFinite()) throw std::invalid_argument("step_batch: X: expected finite values");
+  if (!U.allFinite()) throw std::invalid_argument("step_batch: U: expected finite values");
+  require_step(dt, substeps);
+  RowMatrix X_next(X.rows(), nx());
+  step_batch_into(X, U, dt, substeps, X_next);
+  return X_next;
+}
+
 Eigen::VectorXd FlexibleArm::step(const Eigen::Ref<const Eigen::VectorXd>& x,
                                   const Eigen::Ref<const Eigen::VectorXd>& u, double dt, int substeps) const {
   require_size(x, "x", nx());
@@ -381,7 +497,13 @@ double FlexibleArm::energy(const Eigen::Ref<const Eigen::VectorXd>& x) const {
   const auto q = x.head(nq());
   const auto qd = x.tail(nq());
   const Eigen::MatrixXd M = mass_matrix(q);
-  return 0.5 * qd.dot(M * qd) + 0.5 * q.dot(stiffness_ * q);
+  const double mechanical = 0.5 * qd.dot(M * qd) + 0.5 * q.dot(stiffness_ * q);
+  if (!has_gravity_) return mechanical;
+  return mechanical + with_positions(params_.n_modes, [&](auto positions) {
+           using Kernel = ArmKernel<decltype(positions)::value>;
+           const Kernel kernel(*this);
+           return kernel.gravity_potential(kernel.gravity_terms(q));
+         });
 }
 
 }  // namespace lbmpc

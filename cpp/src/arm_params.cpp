@@ -1,8 +1,10 @@
 #include "lbmpc/arm_params.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <iterator>
 #include <random>
 #include <sstream>
 #include <stdexcept>
@@ -20,7 +22,31 @@ void require_positive(const char* name, double value) {
   }
 }
 
+void require_nonnegative(const char* name, double value) {
+  if (!(value >= 0.0) || !std::isfinite(value)) {
+    std::ostringstream s;
+    s.precision(17);
+    s << "ArmParams." << name << ": expected a finite value >= 0, got " << value;
+    throw std::invalid_argument(s.str());
+  }
+}
+
+void require_finite(const char* name, double value) {
+  if (!std::isfinite(value)) {
+    std::ostringstream s;
+    s << "ArmParams." << name << ": expected a finite value, got " << value;
+    throw std::invalid_argument(s.str());
+  }
+}
+
 }  // namespace
+
+bool ArmParams::has_friction() const {
+  return viscous_1 != 0.0 || viscous_2 != 0.0 || coulomb_1 != 0.0 || coulomb_2 != 0.0 || stribeck_1 != 0.0 ||
+         stribeck_2 != 0.0;
+}
+
+bool ArmParams::has_gravity() const { return gravity_x != 0.0 || gravity_y != 0.0; }
 
 void ArmParams::validate() const {
   require_positive("L1", L1);
@@ -35,11 +61,18 @@ void ArmParams::validate() const {
   require_positive("m_L2", m_L2);
   if (n_modes < 1 || n_modes > 4)
     throw std::invalid_argument("ArmParams.n_modes: expected an integer in 1..4, got " + std::to_string(n_modes));
-  if (!(damping_ratio >= 0.0) || !std::isfinite(damping_ratio)) {
-    std::ostringstream s;
-    s << "ArmParams.damping_ratio: expected a finite value >= 0, got " << damping_ratio;
-    throw std::invalid_argument(s.str());
-  }
+  require_nonnegative("damping_ratio", damping_ratio);
+  require_nonnegative("viscous_1", viscous_1);
+  require_nonnegative("viscous_2", viscous_2);
+  require_nonnegative("coulomb_1", coulomb_1);
+  require_nonnegative("coulomb_2", coulomb_2);
+  require_nonnegative("stribeck_1", stribeck_1);
+  require_nonnegative("stribeck_2", stribeck_2);
+  require_positive("stribeck_velocity", stribeck_velocity);
+  require_positive("friction_smoothing", friction_smoothing);
+  require_finite("gravity_x", gravity_x);
+  require_finite("gravity_y", gravity_y);
+  require_nonnegative("c_L1", c_L1);
 }
 
 ArmParams ArmParams::perturbed(double level, std::uint64_t seed) const {
@@ -66,12 +99,22 @@ std::string ArmParams::fingerprint() const {
       hash *= 1099511628211ULL;
     }
   };
-  for (double value : {L1, m_L1, J_L1, I_h, rhoA, EI, M_j, I_j, L2, m_L2, damping_ratio}) {
+  const auto mix_value = [&mix](double value) {
     std::uint64_t bits = 0;
     std::memcpy(&bits, &value, sizeof bits);
     mix(bits);
-  }
+  };
+  for (double value : {L1, m_L1, J_L1, I_h, rhoA, EI, M_j, I_j, L2, m_L2, damping_ratio}) mix_value(value);
   mix(static_cast<std::uint64_t>(n_modes));
+  const ArmParams defaults;
+  const double effects[] = {viscous_1,         viscous_2,          coulomb_1, coulomb_2, stribeck_1, stribeck_2,
+                            stribeck_velocity, friction_smoothing, gravity_x, gravity_y, c_L1};
+  const double default_effects[] = {defaults.viscous_1,         defaults.viscous_2,          defaults.coulomb_1,
+                                    defaults.coulomb_2,         defaults.stribeck_1,         defaults.stribeck_2,
+                                    defaults.stribeck_velocity, defaults.friction_smoothing, defaults.gravity_x,
+                                    defaults.gravity_y,         defaults.c_L1};
+  if (!std::equal(std::begin(effects), std::end(effects), std::begin(default_effects)))
+    for (double value : effects) mix_value(value);
   char text[17];
   std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(hash));
   return text;

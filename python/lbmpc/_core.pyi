@@ -46,9 +46,20 @@ class ArmParams:
         m_L2: float = 10.0,
         n_modes: int = 2,
         damping_ratio: float = 0.01,
+        viscous_1: float = 0.0,
+        viscous_2: float = 0.0,
+        coulomb_1: float = 0.0,
+        coulomb_2: float = 0.0,
+        stribeck_1: float = 0.0,
+        stribeck_2: float = 0.0,
+        stribeck_velocity: float = 0.05,
+        friction_smoothing: float = 0.01,
+        gravity_x: float = 0.0,
+        gravity_y: float = 0.0,
+        c_L1: float = 0.15,
     ) -> None:
         """
-        Validated parameters (ValueError when out of range).
+        Validated parameters (ValueError when out of range). Joint friction of joint j at the joint rate w: viscous_j w + (coulomb_j + stribeck_j exp(-(w / stribeck_velocity)^2)) tanh(w / friction_smoothing); gravity (gravity_x, gravity_y) in the base frame. The defaults are without friction and gravity.
         """
     def __ne__(self, arg0: ArmParams) -> bool: ...
     def __repr__(self) -> str: ...
@@ -56,6 +67,14 @@ class ArmParams:
     def fingerprint(self) -> str:
         """
         16 hex digits identifying these parameters.
+        """
+    def has_friction(self) -> bool:
+        """
+        any joint friction coefficient nonzero
+        """
+    def has_gravity(self) -> bool:
+        """
+        any gravity component nonzero
         """
     def perturbed(self, level: float, seed: int) -> ArmParams:
         """
@@ -115,6 +134,27 @@ class ArmParams:
     @M_j.setter
     def M_j(self, arg0: float) -> None: ...
     @property
+    def c_L1(self) -> float:
+        """
+        distance of link 1's centre of mass from joint 1 [m], >= 0 (gravity only)
+        """
+    @c_L1.setter
+    def c_L1(self, arg0: float) -> None: ...
+    @property
+    def coulomb_1(self) -> float:
+        """
+        Coulomb friction torque of joint 1 [N m], >= 0
+        """
+    @coulomb_1.setter
+    def coulomb_1(self, arg0: float) -> None: ...
+    @property
+    def coulomb_2(self) -> float:
+        """
+        Coulomb friction torque of joint 2 [N m], >= 0
+        """
+    @coulomb_2.setter
+    def coulomb_2(self, arg0: float) -> None: ...
+    @property
     def damping_ratio(self) -> float:
         """
         modal damping ratio [-], >= 0
@@ -122,9 +162,30 @@ class ArmParams:
     @damping_ratio.setter
     def damping_ratio(self, arg0: float) -> None: ...
     @property
+    def friction_smoothing(self) -> float:
+        """
+        width eps of the smooth sign tanh(w / eps) [rad/s], > 0
+        """
+    @friction_smoothing.setter
+    def friction_smoothing(self, arg0: float) -> None: ...
+    @property
+    def gravity_x(self) -> float:
+        """
+        in-plane gravity along the base x axis (link 1 at theta1 = 0) [m/s^2]
+        """
+    @gravity_x.setter
+    def gravity_x(self, arg0: float) -> None: ...
+    @property
+    def gravity_y(self) -> float:
+        """
+        in-plane gravity along the base y axis [m/s^2]
+        """
+    @gravity_y.setter
+    def gravity_y(self, arg0: float) -> None: ...
+    @property
     def m_L1(self) -> float:
         """
-        mass of link 1 [kg] (enters only through J_L1)
+        mass of link 1 [kg] (enters the inertia only through J_L1)
         """
     @m_L1.setter
     def m_L1(self, arg0: float) -> None: ...
@@ -149,6 +210,41 @@ class ArmParams:
         """
     @rhoA.setter
     def rhoA(self, arg0: float) -> None: ...
+    @property
+    def stribeck_1(self) -> float:
+        """
+        breakaway friction of joint 1 in excess of Coulomb at zero speed [N m], >= 0
+        """
+    @stribeck_1.setter
+    def stribeck_1(self, arg0: float) -> None: ...
+    @property
+    def stribeck_2(self) -> float:
+        """
+        breakaway friction of joint 2 in excess of Coulomb at zero speed [N m], >= 0
+        """
+    @stribeck_2.setter
+    def stribeck_2(self, arg0: float) -> None: ...
+    @property
+    def stribeck_velocity(self) -> float:
+        """
+        Stribeck velocity v_s [rad/s], > 0
+        """
+    @stribeck_velocity.setter
+    def stribeck_velocity(self, arg0: float) -> None: ...
+    @property
+    def viscous_1(self) -> float:
+        """
+        viscous friction coefficient of joint 1 [N m s/rad], >= 0
+        """
+    @viscous_1.setter
+    def viscous_1(self, arg0: float) -> None: ...
+    @property
+    def viscous_2(self) -> float:
+        """
+        viscous friction coefficient of joint 2 [N m s/rad], >= 0
+        """
+    @viscous_2.setter
+    def viscous_2(self, arg0: float) -> None: ...
 
 class FlexibleArm:
     """
@@ -170,7 +266,7 @@ class FlexibleArm:
         """
     def energy(self, x: ArrayLike) -> float:
         """
-        T + V [J]
+        T + V [J]: kinetic, elastic and (with gravity) gravitational energy
         """
     def linearize(
         self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1
@@ -189,6 +285,10 @@ class FlexibleArm:
     def step(self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1) -> NDArray[np.float64]:
         """
         RK4 step of length dt [s], (nx,)
+        """
+    def step_batch(self, X: ArrayLike, U: ArrayLike, dt: float, substeps: int = 1) -> NDArray[np.float64]:
+        """
+        step() of every row: X (n, nx) states, U (n, 2) inputs -> (n, nx) next states; the GIL is released
         """
     def stiffness_matrix(self) -> NDArray[np.float64]:
         """
@@ -599,11 +699,6 @@ class Controller:
         a copy of the settings
         """
 
-def rigid_inverse_kinematics(L1: float, L2: float, tip: ArrayLike, near: ArrayLike) -> NDArray[np.float64]:
-    """
-    Joint angles (theta1, theta2) [rad] of the rigid arm whose tip is at `tip` [m]: the elbow branch nearest to `near` [rad] (theta1 shifted by the multiple of 2 pi nearest to near[0]); a tip outside the annulus |L1 - L2| <= |p| <= L1 + L2 is mapped to the nearest reachable radius in the same direction.
-    """
-
 class ReferenceMotionSettings:
     """
     Settings of ReferenceMotionPlanner: J = tip_weight sum |tip_k - ref_k|^2 + du_weight sum |du_k|^2 + rest_weight |rates(x_N)|^2 subject to |u| <= u_max, |du| <= du_max. u_max and du_max take a number (both joints) or two values. ValueError naming a bad field.
@@ -781,6 +876,11 @@ class ReferenceMotionPlanner:
         """
         a copy of the settings
         """
+
+def rigid_inverse_kinematics(L1: float, L2: float, tip: ArrayLike, near: ArrayLike) -> NDArray[np.float64]:
+    """
+    Joint angles (theta1, theta2) [rad] of the rigid arm whose tip is at `tip` [m]: the elbow branch nearest to `near` [rad] (theta1 shifted by the multiple of 2 pi nearest to near[0]); a tip outside the annulus |L1 - L2| <= |p| <= L1 + L2 is mapped to the nearest reachable radius in the same direction.
+    """
 
 FEATURE_SETS: tuple = ("paper", "state")
 LSTM_LIMITS: dict = {"hidden": (8, 1024), "layers": (1, 3), "window": (1, 64), "nx": (1, 64)}

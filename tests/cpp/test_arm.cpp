@@ -1,5 +1,6 @@
 // FlexibleArm against independent truths: finite differences of its own outputs, energy balance, the beam's
-// boundary conditions; plus input validation and the allocation-free control-loop calls.
+// boundary conditions, the holding torques of point masses under gravity; plus input validation and the
+// allocation-free control-loop calls.
 #include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
@@ -7,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <random>
 #include <stdexcept>
 
@@ -237,6 +239,237 @@ TEST(FlexibleArm, LockedJointFrequenciesMatchKAndMassBlock) {
   EXPECT_NEAR(omega[0], 0.5567, 1e-3);
 }
 
+// ---- joint friction and gravity ------------------------------------------------------------------------
+
+/// params_with(n_modes, damping_ratio) plus joint friction with a Stribeck term on both joints and/or gravity.
+ArmParams params_with_effects(int n_modes, double damping_ratio, bool friction, bool gravity) {
+  ArmParams p = params_with(n_modes, damping_ratio);
+  if (friction) {
+    p.viscous_1 = 3.0;
+    p.viscous_2 = 1.5;
+    p.coulomb_1 = 4.0;
+    p.coulomb_2 = 2.5;
+    p.stribeck_1 = 3.0;
+    p.stribeck_2 = 2.0;
+  }
+  if (gravity) {
+    p.gravity_x = 2.5;
+    p.gravity_y = -6.0;
+  }
+  return p;
+}
+
+/// The friction torque of the documented model, written out independently of the arm.
+double friction_torque(double w, double viscous, double coulomb, double stribeck, double v_s, double eps) {
+  return viscous * w + (coulomb + stribeck * std::exp(-(w / v_s) * (w / v_s))) * std::tanh(w / eps);
+}
+
+/// Cross product of planar vectors.
+double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return a[0] * b[1] - a[1] * b[0]; }
+
+Eigen::Vector2d direction(double angle) { return {std::cos(angle), std::sin(angle)}; }
+
+TEST_P(ArmModes, LinearizeWithFrictionAndGravityMatchesCentralDifferences) {
+  const FlexibleArm arm(params_with_effects(GetParam(), 0.01, true, true));
+  const double smoothing = arm.params().friction_smoothing;
+  const int nq = arm.nq();
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  const double dt = 0.01, eps = 1e-7;
+  // Joint rates inside the smoothing width, at its edge, and far outside it (where the Stribeck term dominates).
+  const double joint_rates[][2] = {{0.3 * smoothing, -0.5 * smoothing},
+                                   {-1.5 * smoothing, 2.0 * smoothing},
+                                   {0.04, -0.07},
+                                   {-0.8, 1.3}};
+  for (const auto& rates : joint_rates) {
+    for (int substeps : {1, 3}) {
+      VectorXd x = random_state(arm, rng, 1.5, 0.1, 1.5);
+      x[nq] = rates[0];
+      x[nq + 1] = rates[1];
+      const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
+      MatrixXd A, B;
+      arm.linearize(x, u, dt, substeps, A, B);
+      MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
+      for (int k = 0; k < arm.nx(); ++k) {
+        VectorXd e = VectorXd::Zero(arm.nx());
+        e[k] = eps;
+        A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
+      }
+      for (int k = 0; k < 2; ++k) {  // B is of order dt^2 / M: a larger step keeps the rounding error small
+        VectorXd e = VectorXd::Zero(2);
+        e[k] = 1e-4;
+        B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / 2e-4;
+      }
+      // Column by column: the friction and gravity columns must not hide behind the identity of A.
+      for (int k = 0; k < arm.nx(); ++k) {
+        EXPECT_LE((A.col(k) - A_fd.col(k)).cwiseAbs().maxCoeff(), 1e-6 * A_fd.col(k).cwiseAbs().maxCoeff())
+            << "column " << k << ", rates " << rates[0] << ", " << rates[1] << ", substeps " << substeps;
+      }
+      EXPECT_LE(max_abs(B - B_fd), 1e-6 * max_abs(B_fd));
+    }
+  }
+}
+
+// Without damping, friction and input, T + V with the gravity potential is conserved: the gravity force is the
+// exact gradient of V.
+TEST_P(ArmModes, EnergyWithGravityConservedWithoutInputDampingAndFriction) {
+  const FlexibleArm arm(params_with_effects(GetParam(), 0.0, false, true));
+  std::mt19937_64 rng(12);
+  VectorXd x = random_state(arm, rng);
+  const double e0 = arm.energy(x);
+  const double kinetic = 0.5 * x.tail(arm.nq()).dot(arm.mass_matrix(x.head(arm.nq())) * x.tail(arm.nq()));
+  ArmWorkspace ws(arm);
+  VectorXd next(arm.nx());
+  const VectorXd u = VectorXd::Zero(2);
+  double e_min = e0, e_max = e0, drift = 0.0;
+  for (int k = 0; k < 4000; ++k) {  // 4 s at dt = 1e-3
+    arm.step_into(x, u, 1e-3, 1, next, ws);
+    x = next;
+    const double e = arm.energy(x);
+    e_min = std::min(e_min, e);
+    e_max = std::max(e_max, e);
+    drift = std::max(drift, std::abs(e - e0));
+  }
+  // The energy exchanged between T and V is the scale the drift is measured against.
+  const double scale = kinetic + (e_max - e_min);
+  EXPECT_GT(scale, 10.0);
+  EXPECT_LT(drift, 1e-9 * scale) << "drift " << drift << " of " << scale;
+}
+
+// Friction only dissipates: unforced and undamped, the energy never increases and its loss is the work of the
+// friction torques of the documented formula (Simpson quadrature of tau_f . qd_joints).
+TEST_P(ArmModes, FrictionOnlyDissipatesItsWork) {
+  const FlexibleArm arm(params_with_effects(GetParam(), 0.0, true, false));
+  const ArmParams& p = arm.params();
+  const int nq = arm.nq();
+  std::mt19937_64 rng(13);
+  VectorXd x = random_state(arm, rng, 1.5, 0.02, 0.5);
+  const VectorXd u = VectorXd::Zero(2);
+  const double dt = 1e-4;
+  const int n = 20000;  // 2 s; even, for Simpson's rule
+  const auto friction_power = [&](const VectorXd& state) {
+    const double w1 = state[nq], w2 = state[nq + 1];
+    return friction_torque(w1, p.viscous_1, p.coulomb_1, p.stribeck_1, p.stribeck_velocity, p.friction_smoothing) *
+               w1 +
+           friction_torque(w2, p.viscous_2, p.coulomb_2, p.stribeck_2, p.stribeck_velocity, p.friction_smoothing) *
+               w2;
+  };
+  const double e0 = arm.energy(x);
+  double e_previous = e0, dissipated = friction_power(x);
+  for (int k = 1; k <= n; ++k) {
+    x = arm.step(x, u, dt);
+    const double e = arm.energy(x);
+    ASSERT_LE(e, e_previous + 1e-12 * e0) << "step " << k;
+    e_previous = e;
+    dissipated += (k == n ? 1.0 : (k % 2 ? 4.0 : 2.0)) * friction_power(x);
+  }
+  dissipated *= dt / 3.0;
+  EXPECT_GT(dissipated, 0.05 * e0);
+  EXPECT_LT(std::abs(e0 - arm.energy(x) - dissipated), 1e-6 * dissipated);
+}
+
+// At rest under gravity the holding torques are those of the point masses (link 1 at c_L1, the elbow, the beam at
+// half its length, the payload at its tip) for zero deflection; with the beam deflected to its static equilibrium
+// K delta = a (g . n(phi)) the whole state derivative vanishes.
+TEST_P(ArmModes, StaticEquilibriumUnderGravityHeldByPointMassTorques) {
+  const int m = GetParam();
+  const FlexibleArm arm(params_with_effects(m, 0.01, true, true));
+  const ArmParams& p = arm.params();
+  const int nq = arm.nq();
+  const Eigen::Vector2d g(p.gravity_x, p.gravity_y);
+  const lbmpc::BeamModalIntegrals beam = lbmpc::beam_modal_integrals(
+      lbmpc::CantileverModes(p.L2, p.m_L2 / (p.rhoA * p.L2), m), p.rhoA, p.EI, p.m_L2);
+  std::mt19937_64 rng(14);
+  std::uniform_real_distribution<double> angle(-3.14, 3.14);
+  for (int trial = 0; trial < 5; ++trial) {
+    VectorXd x = VectorXd::Zero(arm.nx());
+    x[0] = angle(rng);
+    x[1] = angle(rng);
+    const double phi = x[0] + x[1];
+    const Eigen::Vector2d elbow = p.L1 * direction(x[0]), along = direction(phi), normal = direction(phi + M_PI / 2);
+    // Holding torque = -(sum of r x m g) about the joint; link 2's first moment about the elbow is
+    // rhoA L2 (L2 / 2) along + m_L2 L2 along + (a' delta) normal.
+    const auto holding = [&](double deflection_moment) {
+      const Eigen::Vector2d link2 = (p.rhoA * p.L2 * p.L2 / 2 + p.m_L2 * p.L2) * along + deflection_moment * normal;
+      const double link2_mass = p.rhoA * p.L2 + p.m_L2;
+      const double u2 = -cross(link2, g);
+      const double u1 = u2 - cross(p.m_L1 * p.c_L1 * direction(x[0]) + (p.M_j + link2_mass) * elbow, g);
+      return Eigen::Vector2d(u1, u2);
+    };
+    const double scale = 9.81 * (p.rhoA * p.L2 + p.m_L2) * (p.L1 + p.L2);
+
+    // Zero deflection: the joint rows of M qdd vanish; the modal rows are the virtual work a_i (g . normal).
+    const Eigen::Vector2d u0 = holding(0.0);
+    const VectorXd generalized = arm.mass_matrix(x.head(nq)) * arm.dynamics(x, u0).tail(nq);
+    EXPECT_LE(generalized.head(2).cwiseAbs().maxCoeff(), 1e-12 * scale);
+    EXPECT_LE((generalized.tail(m) - beam.mass_shape * g.dot(normal)).cwiseAbs().maxCoeff(), 1e-12 * scale);
+    EXPECT_GT(u0.cwiseAbs().maxCoeff(), 0.01 * scale);
+
+    // Deflected to the static equilibrium: no acceleration at all.
+    const VectorXd delta =
+        arm.stiffness_matrix().bottomRightCorner(m, m).ldlt().solve(beam.mass_shape * g.dot(normal));
+    x.segment(2, m) = delta;
+    const VectorXd at_equilibrium = arm.mass_matrix(x.head(nq)) *
+                                    arm.dynamics(x, holding(beam.mass_shape.dot(delta))).tail(nq);
+    EXPECT_LE(at_equilibrium.cwiseAbs().maxCoeff(), 1e-12 * scale) << "trial " << trial;
+    EXPECT_GT(delta.cwiseAbs().maxCoeff(), 1e-3);
+  }
+}
+
+// The effects cost nothing when off: parameters whose friction and gravity coefficients are zero (explicitly, even
+// -0.0, with the shape parameters v_s, eps and c_L1 changed) give bit-identical results to the default arm.
+TEST_P(ArmModes, ZeroEffectsBitIdenticalToDefault) {
+  const FlexibleArm plain(params_with(GetParam()));
+  ArmParams p = params_with(GetParam());
+  p.viscous_1 = p.coulomb_2 = p.stribeck_1 = 0.0;
+  p.gravity_x = -0.0;
+  p.stribeck_velocity = 0.3;
+  p.friction_smoothing = 0.2;
+  p.c_L1 = 0.1;
+  const FlexibleArm zero(p);
+  std::mt19937_64 rng(15);
+  const VectorXd x = random_state(plain, rng);
+  const VectorXd u = (VectorXd(2) << 7.0, -4.0).finished();
+  MatrixXd A_plain, B_plain, A_zero, B_zero;
+  plain.linearize(x, u, 0.01, 2, A_plain, B_plain);
+  zero.linearize(x, u, 0.01, 2, A_zero, B_zero);
+  EXPECT_TRUE((plain.step(x, u, 0.01, 3).array() == zero.step(x, u, 0.01, 3).array()).all());
+  EXPECT_TRUE((plain.dynamics(x, u).array() == zero.dynamics(x, u).array()).all());
+  EXPECT_TRUE((A_plain.array() == A_zero.array()).all());
+  EXPECT_TRUE((B_plain.array() == B_zero.array()).all());
+  EXPECT_EQ(plain.energy(x), zero.energy(x));
+  // And an effect does change them.
+  p.coulomb_1 = 1.0;
+  EXPECT_FALSE((plain.step(x, u, 0.01).array() == FlexibleArm(p).step(x, u, 0.01).array()).all());
+}
+
+TEST_P(ArmModes, StepBatchEqualsStepOfEveryRow) {
+  const FlexibleArm arm(params_with_effects(GetParam(), 0.01, true, true));
+  std::mt19937_64 rng(16);
+  const int n = 7;
+  FlexibleArm::RowMatrix X(n, arm.nx()), U(n, 2);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  for (int i = 0; i < n; ++i) {
+    X.row(i) = random_state(arm, rng).transpose();
+    U.row(i) << torque(rng), torque(rng);
+  }
+  const FlexibleArm::RowMatrix next = arm.step_batch(X, U, 0.01, 2);
+  ASSERT_EQ(next.rows(), n);
+  ASSERT_EQ(next.cols(), arm.nx());
+  for (int i = 0; i < n; ++i) {
+    const VectorXd expected = arm.step(X.row(i).transpose(), U.row(i).transpose(), 0.01, 2);
+    EXPECT_TRUE((next.row(i).transpose().array() == expected.array()).all()) << "row " << i;
+  }
+  EXPECT_EQ(arm.step_batch(X.topRows(0), U.topRows(0), 0.01).rows(), 0);
+  EXPECT_THROW(arm.step_batch(X, U.topRows(n - 1), 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step_batch(X.leftCols(arm.nx() - 1), U, 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step_batch(X, X, 0.01), std::invalid_argument);
+  EXPECT_THROW(arm.step_batch(X, U, 0.0), std::invalid_argument);
+  FlexibleArm::RowMatrix bad = X;
+  bad(3, 1) = std::nan("");
+  EXPECT_THROW(arm.step_batch(bad, U, 0.01), std::invalid_argument);
+}
+
 // ---- ArmParams -----------------------------------------------------------------------------------------
 
 TEST(ArmParams, PerturbedScalesInertiaAndStiffnessByExactlyOnePlusMinusLevel) {
@@ -281,6 +514,67 @@ TEST(ArmParams, ValidateNamesTheBadParameter) {
   p = ArmParams();
   p.m_L2 = std::nan("");
   EXPECT_THROW(FlexibleArm{p}, std::invalid_argument);
+  const auto message = [](const ArmParams& bad) {
+    try {
+      bad.validate();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  for (double ArmParams::*field : {&ArmParams::viscous_1, &ArmParams::viscous_2, &ArmParams::coulomb_1,
+                                   &ArmParams::coulomb_2, &ArmParams::stribeck_1, &ArmParams::stribeck_2,
+                                   &ArmParams::c_L1}) {
+    p = ArmParams();
+    p.*field = -0.5;
+    EXPECT_NE(message(p).find(">= 0, got -0.5"), std::string::npos) << message(p);
+    p.*field = 0.0;
+    EXPECT_EQ(message(p), "no exception");
+  }
+  p = ArmParams();
+  p.stribeck_velocity = 0.0;
+  EXPECT_NE(message(p).find("ArmParams.stribeck_velocity: expected a finite value > 0"), std::string::npos);
+  p = ArmParams();
+  p.friction_smoothing = -1e-3;
+  EXPECT_NE(message(p).find("ArmParams.friction_smoothing: expected a finite value > 0"), std::string::npos);
+  p = ArmParams();
+  p.gravity_y = std::numeric_limits<double>::infinity();
+  EXPECT_NE(message(p).find("ArmParams.gravity_y: expected a finite value"), std::string::npos);
+  p.gravity_y = -9.81;
+  EXPECT_EQ(message(p), "no exception");
+  p = ArmParams();
+  p.viscous_2 = -1.0;
+  EXPECT_NE(message(p).find("viscous_2"), std::string::npos);
+}
+
+// Parameter sets without the effect fields keep the fingerprints they had before the fields existed (saved models
+// carry them): literal values printed by the code of that time.
+TEST(ArmParams, FingerprintOfParametersWithoutEffectsUnchanged) {
+  EXPECT_EQ(ArmParams().fingerprint(), "5a89afec2e81ea79");
+  EXPECT_EQ(params_with(3, 0.0).fingerprint(), "c6ec20794968ebfe");
+  ArmParams p;
+  for (double ArmParams::*field : {&ArmParams::viscous_1, &ArmParams::viscous_2, &ArmParams::coulomb_1,
+                                   &ArmParams::coulomb_2, &ArmParams::stribeck_1, &ArmParams::stribeck_2,
+                                   &ArmParams::stribeck_velocity, &ArmParams::friction_smoothing,
+                                   &ArmParams::gravity_x, &ArmParams::gravity_y, &ArmParams::c_L1}) {
+    const double original = p.*field;
+    p.*field = original + 0.25;
+    EXPECT_NE(p.fingerprint(), "5a89afec2e81ea79");
+    EXPECT_EQ(p.fingerprint(), ArmParams(p).fingerprint());
+    p.*field = original;
+    EXPECT_EQ(p.fingerprint(), "5a89afec2e81ea79");
+  }
+  p.gravity_x = 1.0;
+  ArmParams q = p;
+  q.gravity_x = 2.0;
+  EXPECT_NE(p.fingerprint(), q.fingerprint());
+  // perturbed() keeps the effect fields as they are.
+  p.coulomb_2 = 3.0;
+  const ArmParams perturbed = p.perturbed(0.3, 5);
+  EXPECT_EQ(perturbed.gravity_x, 1.0);
+  EXPECT_EQ(perturbed.coulomb_2, 3.0);
+  EXPECT_EQ(perturbed.c_L1, p.c_L1);
+  EXPECT_EQ(perturbed.stribeck_velocity, p.stribeck_velocity);
 }
 
 TEST(FlexibleArm, RejectsBadInput) {
@@ -305,29 +599,32 @@ TEST(FlexibleArm, RejectsBadInput) {
 
 #ifdef LBMPC_COUNT_MALLOC
 TEST_P(ArmModes, ControlLoopCallsDoNotAllocate) {
-  const FlexibleArm arm(params_with(GetParam()));
-  ArmWorkspace ws(arm);
-  std::mt19937_64 rng(9);
-  const VectorXd x = random_state(arm, rng);
-  const VectorXd u = (VectorXd(2) << 1.0, 2.0).finished();
-  VectorXd next(arm.nx());
-  MatrixXd A(arm.nx(), arm.nx()), B(arm.nx(), 2), J(2, arm.nx());
-  Eigen::Vector2d tip;
-  malloc_count = 0;
-  counting_mallocs = true;
-  for (int k = 0; k < 3; ++k) {
-    arm.step_into(x, u, 0.01, 2, next, ws);
-    arm.linearize_into(x, u, 0.01, 2, next, A, B, ws);
-    arm.tip_position_into(x, tip);
-    arm.tip_jacobian_into(x, J);
+  for (const bool effects : {false, true}) {
+    const FlexibleArm arm(effects ? params_with_effects(GetParam(), 0.01, true, true) : params_with(GetParam()));
+    ArmWorkspace ws(arm);
+    std::mt19937_64 rng(9);
+    const VectorXd x = random_state(arm, rng);
+    const VectorXd u = (VectorXd(2) << 1.0, 2.0).finished();
+    VectorXd next(arm.nx());
+    MatrixXd A(arm.nx(), arm.nx()), B(arm.nx(), 2), J(2, arm.nx());
+    Eigen::Vector2d tip;
+    malloc_count = 0;
+    counting_mallocs = true;
+    for (int k = 0; k < 3; ++k) {
+      arm.step_into(x, u, 0.01, 2, next, ws);
+      arm.linearize_into(x, u, 0.01, 2, next, A, B, ws);
+      arm.tip_position_into(x, tip);
+      arm.tip_jacobian_into(x, J);
+    }
+    counting_mallocs = false;
+    EXPECT_EQ(malloc_count.load(), 0);
+    counting_mallocs = true;  // the counter does see the allocating public call
+    const VectorXd allocated = arm.step(x, u, 0.01);
+    counting_mallocs = false;
+    EXPECT_GT(malloc_count.load(), 0);
+    EXPECT_TRUE(next.allFinite() && A.allFinite() && B.allFinite() && J.allFinite() && tip.allFinite())
+        << "effects " << effects;
   }
-  counting_mallocs = false;
-  EXPECT_EQ(malloc_count.load(), 0);
-  counting_mallocs = true;  // the counter does see the allocating public call
-  const VectorXd allocated = arm.step(x, u, 0.01);
-  counting_mallocs = false;
-  EXPECT_GT(malloc_count.load(), 0);
-  EXPECT_TRUE(next.allFinite() && A.allFinite() && B.allFinite() && J.allFinite() && tip.allFinite());
 }
 #endif
 

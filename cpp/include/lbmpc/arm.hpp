@@ -20,13 +20,16 @@ class ArmWorkspace {
 };
 
 /// Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m] (rad, rad, m of modal tip
-/// deflection), x = [q, qdot] (nx = 2 nq), u = the two joint torques [N m]. M(q) qdd + h(q,qd) + K q + D qd = B u.
-/// Constant model: all modal integrals are computed in the constructor.
+/// deflection), x = [q, qdot] (nx = 2 nq), u = the two joint torques [N m].
+/// M(q) qdd + h(q,qd) + K q + D qd = B (u - tau_f(qd_joints)) - dV_g/dq, with the joint friction tau_f and the
+/// gravity potential V_g of ArmParams (both zero by default). Constant model: all modal integrals are computed in
+/// the constructor.
 class FlexibleArm {
  public:
   static constexpr int kMaxModes = 4;                ///< largest supported n_modes
   static constexpr int kMaxPositions = 2 + kMaxModes;  ///< largest nq
   static constexpr int kMaxStates = 2 * kMaxPositions;  ///< largest nx
+  using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
   explicit FlexibleArm(const ArmParams& params);  ///< validates params (std::invalid_argument)
 
@@ -51,6 +54,9 @@ class FlexibleArm {
   /// One RK4 step of length dt [s] (split into `substeps` equal RK4 steps), input held constant.
   Eigen::VectorXd step(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u,
                        double dt, int substeps = 1) const;
+  /// step() of every row: X (n x nx), U (n x 2) -> (n x nx). Checks sizes and finite values as step() does.
+  RowMatrix step_batch(const Eigen::Ref<const RowMatrix>& X, const Eigen::Ref<const RowMatrix>& U, double dt,
+                       int substeps = 1) const;
   /// Exact Jacobians of step(): A = d x_next / d x (nx x nx), B = d x_next / d u (nx x 2).
   void linearize(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u, double dt,
                  int substeps, Eigen::MatrixXd& A, Eigen::MatrixXd& B) const;
@@ -58,7 +64,8 @@ class FlexibleArm {
   Eigen::Vector2d tip_position(const Eigen::Ref<const Eigen::VectorXd>& x) const;
   /// d tip_position / d x, 2 x nx (zero on the velocity columns).
   Eigen::MatrixXd tip_jacobian(const Eigen::Ref<const Eigen::VectorXd>& x) const;
-  /// T + V = 1/2 qd' M qd + 1/2 q' K q [J].
+  /// T + V = 1/2 qd' M qd + 1/2 q' K q + V_g(q) [J]; V_g = -(g . first moment of mass), zero without gravity.
+  /// Not a potential for the friction, which only dissipates.
   double energy(const Eigen::Ref<const Eigen::VectorXd>& x) const;
 
   // ---- allocation-free versions for the control loop (no checks beyond debug asserts; sizes as above) ----
@@ -70,6 +77,9 @@ class FlexibleArm {
                       Eigen::Ref<Eigen::MatrixXd> B, ArmWorkspace& ws) const;
   void tip_position_into(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::Vector2d> p) const;
   void tip_jacobian_into(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::MatrixXd> J) const;
+  /// step_batch without checks into X_next (n x nx), which must not alias X.
+  void step_batch_into(const Eigen::Ref<const RowMatrix>& X, const Eigen::Ref<const RowMatrix>& U, double dt,
+                       int substeps, Eigen::Ref<RowMatrix> X_next) const;
 
  private:
   template <int NQ>
@@ -80,6 +90,8 @@ class FlexibleArm {
   Eigen::MatrixXd damping_;
   BeamModalIntegrals beam_;                // modal integrals of link 2 (beam plus payload)
   Eigen::VectorXd natural_frequencies_;    // locked-joint frequencies [rad/s], n_modes
+  bool has_friction_ = false;              // params_.has_friction(): the friction terms are evaluated
+  bool has_gravity_ = false;               // params_.has_gravity(): the gravity terms are evaluated
 };
 
 }  // namespace lbmpc
