@@ -44,6 +44,7 @@ QUICK = {
     "training": {"epochs": 1, "batch_size": 64, "threads": 1},
     "data": {"duration": 30.0, "training_paths": 1},
     "experiment": {"levels": (0.2,), "run_time": 3.0, "validation_paths": 1},
+    "gate": {"paths": 1, "run_time": 3.0},
 }
 
 
