@@ -203,27 +203,27 @@ class ModelTable(Table):
 
     NAME: ClassVar[str] = "model"
     kind: str = key(
-        "lstm", one_of("lstm", "linear", "parametric", "physics", "hybrid"),
+        "lstm", one_of("lstm", "linear", "parametric", "physics", "hybrid", "physics_lstm"),
         "the residual LSTM, the linear residual on physics-shaped features, the arm with fitted inertias and "
         "stiffness (parametric), also with fitted joint friction and in-plane gravity (physics), or physics plus "
-        "the linear residual of its remaining one-step error (hybrid)",
+        "the linear residual (hybrid) or the residual LSTM (physics_lstm) of its remaining one-step error",
     )  # fmt: skip
-    hidden: int = key(512, lstm_limit("hidden"), "LSTM units per layer")
-    layers: int = key(2, lstm_limit("layers"), "stacked LSTM layers")
+    hidden: int = key(512, lstm_limit("hidden"), "lstm, physics_lstm: LSTM units per layer")
+    layers: int = key(2, lstm_limit("layers"), "lstm, physics_lstm: stacked LSTM layers")
     dropout: float = key(0.3, interval(0, 1, hi_open=True), "between LSTM layers only (PyTorch semantics)")
     ridge: float = key(1e-6, NON_NEGATIVE, "linear, hybrid: ridge penalty per sample on the standardized features")
-    prior_std: float = key(0.5, POSITIVE, "parametric, physics, hybrid: prior standard deviation of each log ratio")
+    prior_std: float = key(0.5, POSITIVE, "parametric, physics, hybrid, physics_lstm: prior std of each log ratio")
     friction_prior_std: float = key(
         10.0, POSITIVE,
-        "physics, hybrid: prior standard deviation of each friction coordinate theta, friction = 0.1 softplus(theta) "
+        "physics, hybrid, physics_lstm: prior std of each friction coordinate theta, friction = 0.1 softplus(theta) "
         "[N m s/rad or N m]",
     )  # fmt: skip
-    gravity: bool = key(True, BOOLEAN, "physics, hybrid: also fit in-plane gravity")
-    gravity_prior_std: float = key(9.81, POSITIVE, "physics, hybrid: prior std of each in-plane gravity [m/s^2]")
+    gravity: bool = key(True, BOOLEAN, "physics, hybrid, physics_lstm: also fit in-plane gravity")
+    gravity_prior_std: float = key(9.81, POSITIVE, "physics, hybrid, physics_lstm: prior std of each gravity [m/s^2]")
     precision: str = key(
         "bfloat16",
         one_of("bfloat16", "float32"),
-        "lstm: weight storage of the C++ LSTM in the controller (lbmpc.Lstm.load)",
+        "lstm, physics_lstm: weight storage of the C++ LSTM in the controller (lbmpc.Lstm.load)",
     )
 
 

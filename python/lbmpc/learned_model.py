@@ -12,13 +12,16 @@ the [model] kind:
   controller as its prediction model directly;
 - "physics": the same with the joint friction (viscous and Coulomb) and, with [model] gravity, the in-plane gravity
   fitted too ([model] friction_prior_std, gravity_prior_std);
-- "hybrid": "physics" plus the linear residual of the fitted arm's remaining one-step error ([model] ridge).
+- "hybrid": "physics" plus the linear residual of the fitted arm's remaining one-step error ([model] ridge);
+- "physics_lstm": "physics" plus the residual LSTM (as "lstm") of the fitted arm's remaining one-step error: the
+  LSTM's window can see effects with memory (actuator lag, input delay, backlash) that a one-row model cannot
+  (its test metrics are against the fitted arm's residual; its nominal_fingerprint is the fitted arm's).
 
 Then, with [gate] enabled, the validation gate (``lbmpc.validation_gate``) runs LB-MPC of the fitted model (for
-"hybrid": of the hybrid and of its physics alone, the better one wins) against nominal MPC on [gate] paths random
-validation paths of their own seed (GATE_SEED_OFFSET + seed, never the evaluation or the training paths) on the
-actual plant: a model that is not better is not used; the returned model is then the nominal arm (kind "nominal")
-and a ``GateWarning`` says so. ``metrics["gate"]`` records the decision.
+"hybrid" and "physics_lstm": of it and of its physics alone, the better one wins) against nominal MPC on [gate]
+paths random validation paths of their own seed (GATE_SEED_OFFSET + seed, never the evaluation or the training
+paths) on the actual plant: a model that is not better is not used; the returned model is then the nominal arm
+(kind "nominal") and a ``GateWarning`` says so. ``metrics["gate"]`` records the decision.
 
 The result, a ``LearnedModel``, gives the LB-MPC of a path (``tracker``) and is written into out_dir with its
 metrics (fit_metrics.json, with the config, seed and git revision) and the residual figure (fig5_residuals.png).
@@ -93,9 +96,9 @@ def _physics_names(config: Config) -> tuple[str, ...]:
 def _fit(
     config: Config, trajectories: list, actual_params: ArmParams, truth: ArmParams | None, out: Path, progress: bool
 ) -> list[LearnedModel]:
-    """The models of [model] kind fitted to ``trajectories``, the gate's candidates, best guess first ("hybrid":
-    the hybrid and its physics alone). ``actual_params``: the plant's arm, for the record; ``truth``: the plant's
-    exact one-step model for the noise-free metrics (None: none)."""
+    """The models of [model] kind fitted to ``trajectories``, the gate's candidates, best guess first ("hybrid",
+    "physics_lstm": it and its physics alone). ``actual_params``: the plant's arm, for the record; ``truth``: the
+    plant's exact one-step model for the noise-free metrics (None: none)."""
     from lbmpc._core import Lstm
     from lbmpc.identification import fit_parameters
     from lbmpc.learning import fit_lstm
@@ -117,7 +120,7 @@ def _fit(
         np.savez(out / "linear_residual.npz", weights=residual.weights, mean=residual.mean, scale=residual.scale)
         models = [LearnedModel(kind, nominal, residual)]
     else:
-        names = _physics_names(config) if kind in ("physics", "hybrid") else None
+        names = None if kind == "parametric" else _physics_names(config)
         extra = {} if names is None else {"names": names}
         fit = fit_parameters(
             nominal_params, trajectories, dt, substeps=substeps, prior_std=m.prior_std,
@@ -144,6 +147,11 @@ def _fit(
             residual = fit_linear_residual(trajectories, physics, dt, ridge=m.ridge, substeps=substeps)
             np.savez(out / "linear_residual.npz", weights=residual.weights, mean=residual.mean, scale=residual.scale)
             models.insert(0, LearnedModel("hybrid", physics, residual, dict(metrics)))
+        if kind == "physics_lstm":
+            fitted = fit_lstm(config, trajectories, truth, out, progress, base_params=fit.params)
+            lstm = Lstm.load(str(fitted.model_path), precision=m.precision)
+            lstm_metrics = {k: v for k, v in fitted.metrics.items() if k not in ("config", "seed", "wall_time_s")}
+            models.insert(0, LearnedModel(kind, physics, lstm, {**metrics, **lstm_metrics}, fitted.figure_path))
     for model in models:
         model.metrics.update(_one_step_metrics(model, trajectories, nominal, truth, config))
     models[0].figure = _residual_figure(models[0], trajectories[-1], nominal, truth, config, out)
@@ -168,7 +176,7 @@ def _one_step_metrics(model, trajectories, nominal, truth, config: Config) -> di
     from lbmpc.identification import one_step_predictions
     from lbmpc.learning import residual_metrics
 
-    if model.kind == "lstm":
+    if model.kind in ("lstm", "physics_lstm"):
         return {}  # fit_lstm reports its own test metrics
     dt, substeps = config.data.dt, config.plant.substeps
     x = np.vstack([t[0][:-1] for t in trajectories])
@@ -188,7 +196,7 @@ def _residual_figure(model, trajectory, nominal, truth, config: Config, out: Pat
     from lbmpc.learning import residuals, state_layout
     from lbmpc.plots import plot_residual_fit
 
-    if model.kind == "lstm":
+    if model.kind in ("lstm", "physics_lstm"):
         return model.figure
     dt, substeps = config.data.dt, config.plant.substeps
     x, u = trajectory

@@ -28,6 +28,7 @@ from lbmpc.learning import (
     train,
 )
 from lbmpc.learning.training import _mse
+from lbmpc.validation_gate import GateWarning
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -189,11 +190,15 @@ TINY = ["--hidden", "16", "--epochs", "2", "--duration", "8", "--batch-size", "1
 
 
 def test_fit_command_writes_model_metrics_and_figure(tmp_path, capsys):
-    assert cli.main(["fit", "--uncertainty", "0.2", "--out", str(tmp_path), *TINY]) == 0
+    # The validation gate (on by default) refuses so tiny an LSTM: it warns, and `lbmpc fit` reports the decision.
+    with pytest.warns(GateWarning, match="refused lstm: .* the nominal model is used"):
+        assert cli.main(["fit", "--uncertainty", "0.2", "--out", str(tmp_path), *TINY]) == 0
     printed = capsys.readouterr().out
     assert str(tmp_path / "model.safetensors") in printed and " s" in printed
+    assert re.search(r"validation gate: refused lstm: mean validation tip RMSE .* the nominal model is used", printed)
     assert (tmp_path / "fig5_residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     metrics = json.loads((tmp_path / "fit_metrics.json").read_text())
+    assert metrics["kind"] == "nominal" and metrics["fitted_kind"] == "lstm" and metrics["gate"]["chosen"] == "nominal"
     assert metrics["config"]["model"]["hidden"] == 16 and metrics["config"]["plant"]["uncertainty"] == 0.2
     assert metrics["seed"] == 0 and {"plant", "data", "model", "training"} <= set(metrics["config"])
     assert len(metrics["train_loss"]) == len(metrics["test_loss"]) == 2

@@ -72,12 +72,21 @@ def fit(config: Config, out_dir: str | os.PathLike, progress: bool = True) -> Fi
 
 
 def fit_lstm(
-    config: Config, trajectories: list, actual_params, out_dir: str | os.PathLike, progress: bool = True
+    config: Config,
+    trajectories: list,
+    actual_params,
+    out_dir: str | os.PathLike,
+    progress: bool = True,
+    base_params=None,
 ) -> FitResult:
     """Train the residual LSTM of [model] with [training] on measured trajectories (x (n+1, nx), u (n, 2)) of the
     plant with ``actual_params`` (used only to report the fit against the noise-free residual; None for a plant
     whose model is unknown, e.g. logged data: then that report is left out), with the feature set, window and train
-    fraction of [data]; export it and write its metrics and the residual figure into out_dir."""
+    fraction of [data]; export it and write its metrics and the residual figure into out_dir.
+
+    The residual is that of the arm of ``base_params`` (an ``ArmParams``; None: the nominal arm of [plant]
+    n_modes), ``x_{k+1} - f_base(x_k, u_k)``, and the exported model's nominal_fingerprint is base_params'
+    fingerprint: the controller accepts it with that arm as its prediction model."""
     from lbmpc import ArmParams, FlexibleArm
     from lbmpc.plots import plot_residual_fit
 
@@ -86,18 +95,24 @@ def fit_lstm(
     out.mkdir(parents=True, exist_ok=True)
     plant_c, data_c, model_c, training_c = config.plant, config.data, config.model, config.training
     seed, dt = training_c.seed, data_c.dt
-    nominal_params = ArmParams(n_modes=plant_c.n_modes)
-    nominal = FlexibleArm(nominal_params)
+    if base_params is None:
+        base_params = ArmParams(n_modes=plant_c.n_modes)
+    elif not isinstance(base_params, ArmParams) or base_params.n_modes != plant_c.n_modes:
+        raise ValueError(
+            f"base_params: expected None or an ArmParams with n_modes = [plant] n_modes = {plant_c.n_modes}, "
+            f"got {base_params!r}"
+        )
+    base = FlexibleArm(base_params)
     actual = None if actual_params is None else FlexibleArm(actual_params)
     pieces, noise_free = [], []
     for x, u in trajectories:
-        dx = residuals(nominal, x, u, dt, plant_c.substeps)
+        dx = residuals(base, x, u, dt, plant_c.substeps)
         if actual is not None:
-            # The part of dx that the data can explain: f_actual - f_nom at the measured states, without the noise.
+            # The part of dx that the data can explain: f_actual - f_base at the measured states, without the noise.
             noise_free.append(dx - residuals(actual, x, u, dt, plant_c.substeps))
         pieces.append(feature_rows(data_c.feature_set, x, u, dx))
     data = split_trajectory_windows(pieces, data_c.window, data_c.train_fraction)
-    nx, n_in = nominal.nx, pieces[0][0].shape[1]
+    nx, n_in = base.nx, pieces[0][0].shape[1]
 
     threads = torch.get_num_threads()
     if training_c.threads:
@@ -117,7 +132,7 @@ def fit_lstm(
     metrics = {
         "config": fit_config,
         "seed": seed,
-        "nominal_fingerprint": nominal_params.fingerprint(),
+        "nominal_fingerprint": base_params.fingerprint(),
         **known,
         "state_layout": layout,
         "n_trajectories": len(pieces),
@@ -137,7 +152,7 @@ def fit_lstm(
             "window": data_c.window,
             "nx": nx,
             "dt": dt,
-            "nominal_fingerprint": nominal_params.fingerprint(),
+            "nominal_fingerprint": base_params.fingerprint(),
             **known,
             "state_layout": layout,
             "dropout": model_c.dropout,
