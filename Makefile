@@ -29,10 +29,12 @@ export MPLBACKEND := Agg
   test-soak test-fuzz sdist soak fuzz bench bench-lstm clean
 
 # The recommended recipe (configs/recommended.toml) and the paper's (configs/paper.toml, with a 2 x 64 LSTM instead of
-# 2 x 512 to stay within minutes) on seed 0 at levels 0.2 and 0.4: results/recommended, results/paper_lstm64 and
-# their side-by-side table results/ablation.md. Full runs: README "What make demo does".
+# 2 x 512 to stay within minutes) on seed 0 at levels 0.2 and 0.4, on the paper's plants (parametric) and on plants
+# with joint friction: results/recommended, results/paper_lstm64 and their side-by-side table results/ablation.md.
+# Full runs: README "What make demo does".
 demo: build
-	$(VPY) scripts/ablation.py --seeds 1 --only recommended paper_lstm64 --out results --progress
+	$(VPY) scripts/ablation.py --seeds 1 --only recommended paper_lstm64 --plants parametric friction --workers $(JOBS) \
+	  --out results --progress
 
 test: build test-cpp test-asan test-python lint test-install test-sdist test-soak test-fuzz
 

@@ -63,6 +63,22 @@ RECIPES: dict[str, tuple[str, dict]] = {
         "fitted arm parameters on the cosine excitation, reference of the fitted arm (= configs/recommended.toml)",
         {"model": {"kind": "parametric"}, "experiment": {"lbmpc_reference": "model"}},
     ),
+    "physics_paper_model_ref": (
+        "the arm with fitted inertias, friction and gravity, its own reference, no gate (= recommended without it)",
+        {"model": {"kind": "physics"}, "experiment": {"lbmpc_reference": "model"}},
+    ),
+    "hybrid_paper_model_ref": (
+        "physics plus a linear residual on its remaining error, its own reference, no gate",
+        {"model": {"kind": "hybrid"}, "experiment": {"lbmpc_reference": "model"}},
+    ),
+    "physics_lstm64_state_paper_model_ref": (
+        'physics plus a 2 x 64 LSTM ("state" features) on its remaining error, its own reference, no gate',
+        {
+            "model": {"kind": "physics_lstm", "hidden": 64},
+            "data": {"feature_set": "state"},
+            "experiment": {"lbmpc_reference": "model"},
+        },
+    ),
     "parametric_closed_loop_nominal_ref": (
         "fitted arm parameters on closed-loop data, in the horizon only (nominal reference)",
         {"model": {"kind": "parametric"}, "data": {"source": "closed_loop"}},

@@ -28,18 +28,26 @@ class Policy(Protocol):
 
 
 class TrackerPolicy:
-    """An ``lbmpc.PathTracker`` (the MPC with the reference motion of its own prediction model, or a given one)."""
+    """An ``lbmpc.PathTracker`` (the MPC with the reference motion of its own prediction model, or a given one).
 
-    def __init__(self, tracker: PathTracker):
+    ``hidden_state``: for a model whose state holds more than the plant's measured state (the arm with its actuators,
+    ``FlexibleArm`` with ``actuator_lag_1/2`` or ``input_delay``), a callable that returns the rest of the state
+    (e.g. ``plant.actuator_state``: the oracle is given the plant's true hidden states at every sample)."""
+
+    def __init__(self, tracker: PathTracker, hidden_state=None):
         self.tracker = tracker
+        self.hidden_state = hidden_state
+
+    def _state(self, x: np.ndarray) -> np.ndarray:
+        return x if self.hidden_state is None else np.concatenate([x, self.hidden_state()])
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray) -> None:
-        self.tracker.reset(x0, u_prev)
+        self.tracker.reset(self._state(x0), u_prev)
 
     def step(self, x: np.ndarray, k: int) -> tuple[np.ndarray, dict]:
         if k != self.tracker.k:
             raise ValueError(f"step: the tracker is at sample {self.tracker.k}, the loop at {k}")
-        u = self.tracker.step(x)
+        u = self.tracker.step(self._state(x))
         info = self.tracker.info
         return u, {"failed": bool(info["fallback"]) or not bool(info["solved"]), "step_us": info["time_total_us"]}
 

@@ -92,7 +92,8 @@ def _reference_quality(tracker) -> dict | None:
 
 def oracle_model(config: Config, level: float, seed: int):
     """The oracle's model of the actual plant of (level, seed): (ArmParams, substeps), or (None, reason) when no
-    exact oracle exists (effects with memory: the controller's state cannot hold their hidden states)."""
+    exact oracle exists (backlash: the arm model's state cannot hold the gears' states). With an actuator lag or an
+    input delay the model is the arm with its actuators' states, which the oracle is given from the plant."""
     from lbmpc import ArmParams
     from lbmpc.data_sources import plant_effects
 
@@ -108,10 +109,10 @@ def oracle_model(config: Config, level: float, seed: int):
     return exact, max(config.plant.substeps, config.plant.effect_substeps)
 
 
-# Why a plant family with effects that have memory gets no oracle (and so no G).
+# Why a plant family with gear backlash gets no oracle (and so no G).
 NO_ORACLE = (
-    "no exact oracle: the plant's actuator lag, input delay or backlash have hidden states that the arm model's "
-    "state (and so the MPC) cannot hold; an oracle needs a model whose state includes them"
+    "no exact oracle: the gear backlash's motor angles and rates are hidden states that the arm model's state (and "
+    "so the MPC) cannot hold; an oracle needs a model with the gears' states"
 )
 
 
@@ -159,6 +160,8 @@ def run_level_seed(config: Config, level: float, seed: int, out_dir: Path, progr
         runs[name] = {}
         for controller, policy in policies.items():
             plant = actual_plant(config, actual_params, effects, seed + e.noise_seed_offset, e.noise_variance)
+            if controller == "oracle" and trackers["oracle"].arm.nx > nominal.nx:  # the arm with its actuators
+                policy = TrackerPolicy(trackers["oracle"], hidden_state=plant.actuator_state)
             label = f"{controller:8s} {family} level {level:g} seed {seed} {name}"
             runs[name][controller] = run_closed_loop(
                 policy, plant, path, progress=progress, label=label, steps=min(steps, len(path) - 1)

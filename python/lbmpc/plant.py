@@ -120,6 +120,12 @@ class ActualPlant:
             "motor_rate": np.array(self._motor_rate),
         }
 
+    def actuator_state(self) -> np.ndarray:
+        """The hidden states in the layout of the actuator states of ``FlexibleArm`` (``oracle_params``): the lag
+        torques (2, when the plant has a lag), then the queued commands (2 d, oldest first)."""
+        lag = self._lag_torque if self._lag else np.zeros(0)
+        return np.concatenate([lag, *self._queue])
+
     def draw_noise(self) -> np.ndarray:
         """The next torque-noise sample (2,) [N m]."""
         if self.noise_variance == 0.0:

@@ -218,15 +218,22 @@ class PlantEffects:
 
 
 def oracle_params(params: ArmParams, effects: PlantEffects | None) -> ArmParams | None:
-    """The exact model of the plant ``params`` + ``effects`` as ArmParams (friction and gravity in its fields), or
-    None when the effects have memory (no model of the arm's state alone is exact then)."""
+    """The exact model of the plant ``params`` + ``effects`` as ArmParams: friction and gravity in its fields, and the
+    actuator lag and input delay as the arm's actuator states (``actuator_lag_1/2``, ``input_delay``: the model's
+    state then holds the lag torques and the queued commands, ``ActualPlant.actuator_state``). None with backlash:
+    the arm model has no gear states."""
     if effects is None:
         effects = PlantEffects()
     if not isinstance(effects, PlantEffects):
         raise ValueError(f"effects: expected a PlantEffects or None, got {type(effects).__name__}")
-    if effects.has_memory:
+    if effects.has_backlash:
         return None
-    return effects.arm_params(params)
+    exact = effects.arm_params(params)
+    if effects.has_lag:
+        exact.actuator_lag_1, exact.actuator_lag_2 = effects.lag
+    exact.input_delay = effects.delay
+    exact.validate()
+    return exact
 
 
 def _rng(seed: int, effect: str) -> np.random.Generator:

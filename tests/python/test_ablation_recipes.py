@@ -21,8 +21,10 @@ def test_every_recipe_is_a_valid_config_whose_name_matches_its_keys(name):
         "validation",
         (0.3,),
     )
-    kind = "parametric" if "parametric" in name else "linear" if "linear" in name else "lstm"
+    kinds = ("parametric", "physics_lstm", "physics", "hybrid", "linear")
+    kind = next((k for k in kinds if name.startswith(k) or f"_{k}" in name), "lstm")
     assert config.model.kind == kind
+    assert not config.gate.enabled  # the ablation measures the learners; the gate is the recommended recipe's
     source = "closed_loop" if "closed_loop" in name else "paper"
     assert config.data.source == source
     assert config.experiment.lbmpc_reference == ("model" if "model_ref" in name else "nominal")
@@ -36,7 +38,7 @@ def test_the_paper_recipe_is_configs_paper_toml_and_recommended_is_configs_recom
     osqp = ablation.recipe_config("recommended_osqp", 1, "evaluation", None)
     assert osqp == load(REPO / "configs" / "recommended.toml", {"mpc": {"qp_solver": "osqp"}})
     assert osqp.mpc_settings().qp_solver == "osqp" and recommended.mpc_settings().qp_solver == "active_set"
-    # the recipe chosen on the validation paths: the fitted arm, the paper's data, the fitted arm's reference
-    assert ablation.same_config(
-        recommended, ablation.recipe_config("parametric_paper_model_ref", 1, "evaluation", None)
-    )
+    # the recipe chosen on the validation paths: the arm with fitted inertias, friction and gravity, the paper's
+    # data, the fitted arm's reference, behind the validation gate
+    physics = ablation.recipe_config("physics_paper_model_ref", 1, "evaluation", None)
+    assert ablation.same_config(recommended, physics.with_values({"gate": {"enabled": True}}))

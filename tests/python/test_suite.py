@@ -54,24 +54,24 @@ def test_parallel_and_ray_runs_give_the_sequential_results(tmp_path):
 def test_results_hold_every_family_and_say_where_there_is_no_oracle(tmp_path):
     small = ["data.duration=10.0", "experiment.run_time=0.5", "gate.paths=1", "gate.run_time=1.0"]
     arguments = ["reproduce", "--config", RECOMMENDED, "--quick", "--quiet", "--workers", "1", "--out", str(tmp_path)]
-    arguments += [word for item in small for word in ("--set", item)] + ["--plants", "friction", "actuator"]
+    arguments += [word for item in small for word in ("--set", item)] + ["--plants", "friction", "backlash"]
     assert cli_main(arguments) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert results["plant_families"] == ["friction", "actuator"]
-    friction, actuator = results["plants"]["friction"], results["plants"]["actuator"]
+    assert results["plant_families"] == ["friction", "backlash"]
+    friction, backlash = results["plants"]["friction"], results["plants"]["backlash"]
     assert friction["oracle"] == "exact"
-    assert actuator["oracle"] == NO_ORACLE
+    assert backlash["oracle"] == NO_ORACLE
     for key in ("levels", "heldout"):
         assert {"lbmpc", "mpc", "feedback", "oracle"} <= set(friction[key]["0.2"])
-        assert "oracle" not in actuator[key]["0.2"]
-        assert actuator[key]["0.2"]["gap_closed"]["mean"] is None
-        assert len(actuator[key]["0.2"]["lbmpc"]["per_seed"]) == 1
+        assert "oracle" not in backlash[key]["0.2"]
+        assert backlash[key]["0.2"]["gap_closed"]["mean"] is None
+        assert len(backlash[key]["0.2"]["lbmpc"]["per_seed"]) == 1
     assert results["levels"] == friction["levels"]  # the top-level tables are the first family's
-    for family in ("friction", "actuator"):
+    for family in ("friction", "backlash"):
         decision = results["plants"][family]["gate"]["0.2"][0]
         assert decision["chosen"] in ("nominal", "parametric")
     report = (tmp_path / "report.md").read_text()
-    assert "| actuator | 0.2 | default trajectory | n/a (no exact oracle) |" in report
+    assert "| backlash | 0.2 | default trajectory | n/a (no exact oracle) |" in report
     assert (tmp_path / "plant_families.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -80,14 +80,17 @@ def _closed_loop_rmse(arm_params, substeps, plant, path, settings):
     from lbmpc.closed_loop import TrackerPolicy, run_closed_loop
 
     settings.substeps = substeps
-    tracker = PathTracker(FlexibleArm(arm_params), path, settings)
-    return run_closed_loop(TrackerPolicy(tracker), plant, path, steps=600), tracker
+    arm = FlexibleArm(arm_params)
+    tracker = PathTracker(arm, path, settings)
+    hidden = plant.actuator_state if arm.nx > plant.nx else None  # the arm with its actuators: the plant's states
+    return run_closed_loop(TrackerPolicy(tracker, hidden), plant, path, steps=600), tracker
 
 
-@pytest.mark.parametrize("family", ["friction", "tilt"])
+@pytest.mark.parametrize("family", ["friction", "tilt", "actuator"])
 def test_the_oracle_of_a_family_tracks_its_plant_five_times_better_than_nominal_mpc(family):
-    """Without noise, on the circle's first 6 s: the oracle (the plant's exact model, effects included) against
-    nominal MPC (the nominal arm); at level 0 (every effect zero) the oracle is nominal MPC, bit for bit."""
+    """Without noise, on the circle's first 6 s: the oracle (the plant's exact model, effects included, and for the
+    actuator family its actuators' states from the plant) against nominal MPC (the nominal arm); at level 0 (every
+    effect zero) the oracle is nominal MPC, bit for bit."""
     from lbmpc import ArmParams, MpcSettings
     from lbmpc.data_sources import actual_plant, plant_effects
     from lbmpc.reference import circle_reference
