@@ -42,7 +42,7 @@ import numpy as np
 from lbmpc._core import ArmParams, FlexibleArm
 from lbmpc.config import Config
 
-__all__ = ["GATE_SEED_OFFSET", "LearnedModel", "learn"]
+__all__ = ["GATE_SEED_OFFSET", "LearnedModel", "learn", "learn_from_runs"]
 
 # Validation paths of the gate: random paths of seed GATE_SEED_OFFSET + seed, the noise of path i: that seed * 1000 + i
 # (distinct from the data's and the experiments' validation seeds, lbmpc.data_sources).
@@ -94,11 +94,16 @@ def _physics_names(config: Config) -> tuple[str, ...]:
 
 
 def _fit(
-    config: Config, trajectories: list, actual_params: ArmParams, truth: ArmParams | None, out: Path, progress: bool
+    config: Config,
+    trajectories: list,
+    actual_params: ArmParams | None,
+    truth: ArmParams | None,
+    out: Path,
+    progress: bool,
 ) -> list[LearnedModel]:
     """The models of [model] kind fitted to ``trajectories``, the gate's candidates, best guess first ("hybrid",
-    "physics_lstm": it and its physics alone). ``actual_params``: the plant's arm, for the record; ``truth``: the
-    plant's exact one-step model for the noise-free metrics (None: none)."""
+    "physics_lstm": it and its physics alone). ``actual_params``: the plant's arm, for the record (None: unknown);
+    ``truth``: the plant's exact one-step model for the noise-free metrics (None: none)."""
     from lbmpc._core import Lstm
     from lbmpc.identification import fit_parameters
     from lbmpc.learning import fit_lstm
@@ -134,10 +139,10 @@ def _fit(
             "iterations": fit.iterations,
             "fit_seconds": fit.seconds,
         }
-        # For the record only: never used by the fit.
-        metrics["actual_log_ratios"] = {
-            n: float(np.log(getattr(actual_params, n) / getattr(nominal_params, n))) for n in fit.log_ratios
-        }
+        if actual_params is not None:  # for the record only: never used by the fit
+            metrics["actual_log_ratios"] = {
+                n: float(np.log(getattr(actual_params, n) / getattr(nominal_params, n))) for n in fit.log_ratios
+            }
         if truth is not None:
             metrics["actual_values"] = {n: float(getattr(truth, n)) for n in fit.values}
         (out / "parameters.json").write_text(json.dumps(fit.values) + "\n")
@@ -283,6 +288,53 @@ def learn(config: Config, level: float, seed: int, out_dir, progress: bool = Tru
     model.metrics.update(
         kind=model.kind, fitted_kind=config.model.kind, source=config.data.source, rounds=history, level=level,
         seed=seed, plant_family=config.plant.family, noise_free_reference=truth_note, config=config.as_dict(),
+        git_revision=git_revision(), wall_time_s=time.perf_counter() - start,
+    )  # fmt: skip
+    (out / "fit_metrics.json").write_text(json.dumps(model.metrics, indent=2, default=float) + "\n")
+    return model
+
+
+def learn_from_runs(
+    config: Config,
+    trajectories: list,
+    out_dir,
+    progress: bool = True,
+    *,
+    data_files: list | None = None,
+    choose=None,
+) -> LearnedModel:
+    """The [model] kind of ``config`` fitted to measured ``trajectories`` (list of (x (n+1, nx), u (n, 2)), e.g.
+    logged runs of a plant whose model is unknown, ``lbmpc.logs``), written into out_dir as ``learn`` writes it.
+
+    There is no plant: no noise-free metrics (fit_metrics.json says so), no closed-loop gate, [data] rounds must be
+    0. ``choose``: None (the fitted model is used) or ``choose(models) -> (name, record)``, the decision between the
+    fitted candidates (best guess first, as ``learn``'s gate gets them) and the nominal model: ``name`` is a
+    candidate's kind or "nominal", ``record`` a JSON-able dict stored as metrics["gate"] (e.g.
+    ``lbmpc.offline_gate``). ``data_files``: the files the data came from, for the record.
+    """
+    from lbmpc.experiments import git_revision
+
+    start = time.perf_counter()
+    if config.data.rounds:
+        raise ValueError(
+            f"[data] rounds = {config.data.rounds}: later rounds collect closed-loop data on the plant, which measured "
+            "trajectories do not give: expected rounds = 0"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    models = _fit(config, trajectories, None, None, out, progress)
+    model, record = models[0], None
+    if choose is not None:
+        name, record = choose(models)
+        model = {m.kind: m for m in models}.get(name)
+        if model is None:
+            nominal = FlexibleArm(ArmParams(n_modes=config.plant.n_modes))
+            model = LearnedModel("nominal", nominal, None, dict(models[0].metrics), models[0].figure)
+    model.metrics.update(
+        gate=record, kind=model.kind, fitted_kind=config.model.kind, source="logs",
+        data={"source": "logs", "files": [str(f) for f in data_files or []]},
+        rounds=[dict(round=0, transitions=sum(len(u) for _, u in trajectories))], seed=config.training.seed,
+        noise_free_reference="left out: the plant's model is unknown", config=config.as_dict(),
         git_revision=git_revision(), wall_time_s=time.perf_counter() - start,
     )  # fmt: skip
     (out / "fit_metrics.json").write_text(json.dumps(model.metrics, indent=2, default=float) + "\n")
