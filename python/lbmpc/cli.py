@@ -78,8 +78,9 @@ def _add_fit(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, help="TOML config file (default: the paper's settings)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--data", type=Path, nargs="+", metavar="FILE", default=None,
-                   help="fit the residual LSTM on these logged runs (.npz or .csv, docs/logged_data.md; their dt must "
-                   "be [data] dt) instead of simulating the actual plant")  # fmt: skip
+                   help="fit on these logged runs (.npz or .csv, docs/logged_data.md; their dt must be [data] dt) "
+                   "instead of simulating the actual plant; the offline gate judges the fit on the last 20 %% of "
+                   "each")  # fmt: skip
     for table, name, f in _fit_options():
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=f.type, default=None,
                        metavar=f.type.__name__.upper(),
@@ -98,45 +99,46 @@ def _run_fit(args: argparse.Namespace) -> int:
             overrides.setdefault(table, {})[name] = getattr(args, name)
     config = load(args.config, overrides)
     if args.data:
-        metrics, kind = _fit_logs(config, args.data, args.out, progress=not args.quiet), "lstm"
+        model = _fit_logs(config, args.data, args.out, progress=not args.quiet)
     else:
         model = learn(config, config.plant.uncertainty, config.training.seed, args.out, progress=not args.quiet)
-        metrics, kind = model.metrics, model.kind
+    metrics = model.metrics
     summary = _fit_summary(config.training.seed, metrics)
     files = {"lstm": ["model.safetensors"], "linear": ["linear_residual.npz"], "parametric": ["parameters.json"],
-             "physics": ["parameters.json"], "hybrid": ["parameters.json", "linear_residual.npz"]}  # fmt: skip
-    written = [args.out / name for name in files.get(metrics.get("fitted_kind", kind), [])]
+             "physics": ["parameters.json"], "hybrid": ["parameters.json", "linear_residual.npz"],
+             "physics_lstm": ["parameters.json", "model.safetensors"]}  # fmt: skip
+    written = [args.out / name for name in files[metrics["fitted_kind"]]]
     print(f"wrote {', '.join(map(str, [*written, args.out / 'fit_metrics.json']))} and "
           f"{args.out / 'fig5_residuals.png'} in {metrics['wall_time_s']:.1f} s")  # fmt: skip
-    if "gate" in metrics:
-        print(f"validation gate: {metrics['gate']['reason']}")
-    elif args.data:
-        print("validation gate: not run (it tracks validation paths on the plant, which logged data do not give)")
+    gate = metrics.get("gate")
+    if gate is None:
+        print("validation gate: not run ([gate] enabled = false): the fitted model is used")
+    elif gate.get("gate") == "offline":
+        print(f"offline gate (open-loop prediction of the held-out last {gate['holdout']:.0%} of every run; not "
+              f"closed-loop tracking, which needs the plant): {gate['reason']}")  # fmt: skip
+    else:
+        print(f"validation gate: {gate['reason']}")
+    print(f"model used: {model.kind}")
     if summary["r2_vs_noise_free"] is not None:
         print("R^2 against the noise-free residual per state component: "
               + ", ".join(f"{r:.3f}" for r in summary["r2_vs_noise_free"]))  # fmt: skip
     return 0
 
 
-def _fit_logs(config, paths: list[Path], out: Path, progress: bool) -> dict:
-    """The residual LSTM of `config` on the logged runs in ``paths``; their dt must be [data] dt and their nx, nu
-    those of the arm with [plant] n_modes. The metrics against the noise-free residual need the plant's model,
-    which logged data do not have: they are left out, and fit_metrics.json says where the data came from."""
+def _fit_logs(config, paths: list[Path], out: Path, progress: bool):
+    """The [model] kind of `config` fitted to the logged runs in ``paths`` and chosen by the offline gate
+    (``lbmpc.offline_gate.fit_logged``); their dt must be [data] dt and their nx, nu those of the arm with [plant]
+    n_modes."""
     from lbmpc import ArmParams, FlexibleArm
-    from lbmpc.learning import fit_lstm
     from lbmpc.logs import load_runs
+    from lbmpc.offline_gate import fit_logged
 
-    if config.model.kind != "lstm":
-        raise ValueError(f"--data: fits [model] kind 'lstm' only, got kind {config.model.kind!r}")
     if config.data.rounds:
         raise ValueError(f"--data: [data] rounds = {config.data.rounds} needs the plant to collect closed-loop data "
                          "after each refit; logged runs are a fixed data set: use rounds = 0")  # fmt: skip
     nx = FlexibleArm(ArmParams(n_modes=config.plant.n_modes)).nx
     runs = load_runs(paths, dt=config.data.dt, nx=nx, nu=2)
-    fitted = fit_lstm(config, [(run.x, run.u) for run in runs], None, out, progress)
-    metrics = {**fitted.metrics, "data": {"source": "logs", "files": [str(p) for p in paths]}}
-    fitted.metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
-    return metrics
+    return fit_logged(config, [(run.x, run.u) for run in runs], out, progress, data_files=[str(p) for p in paths])
 
 
 def _parse_set(items: list[str] | None) -> dict[str, dict]:

@@ -152,8 +152,11 @@ def test_fit_on_a_logged_run_gives_the_same_model_from_npz_and_csv(tmp_path, cap
         metrics = json.loads((out / "fit_metrics.json").read_text())
         assert metrics["data"] == {"source": "logs", "files": [str(path)]}
         assert "test_vs_noise_free_residual" not in metrics and "actual_fingerprint" not in metrics
-        # n inputs give n-1 feature rows; the first round(0.8 (n-1)) train, windows of 5 rows
-        assert metrics["n_trajectories"] == 1 and metrics["n_train_windows"] == round(0.8 * (n - 1)) - 4
+        # the fit gets the first m = 0.8 n inputs (the offline gate holds out the rest), which give m-1 feature
+        # rows; the first round(0.8 (m-1)) of them train, windows of 5 rows
+        m = n - round(0.2 * n)
+        assert metrics["n_trajectories"] == 1 and metrics["n_train_windows"] == round(0.8 * (m - 1)) - 4
+        assert metrics["gate"]["gate"] == "offline" and metrics["fitted_kind"] == "lstm"
         models[name] = weights(out / "model.safetensors")
     (w_npz, meta_npz), (w_csv, meta_csv) = models["npz"], models["csv"]
     assert meta_npz == meta_csv and "actual_fingerprint" not in meta_npz
@@ -173,7 +176,6 @@ def test_fit_refuses_logs_whose_dt_is_not_the_data_dt_and_writes_nothing(tmp_pat
     ("extra", "message"),
     [
         (["--n-modes", "1"], "nx = 8, expected nx = 6"),
-        (["--kind", "linear"], "--data: fits [model] kind 'lstm' only, got kind 'linear'"),
         (["--rounds", "1"], "--data: [data] rounds = 1 needs the plant"),
     ],
 )
