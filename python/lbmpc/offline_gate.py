@@ -268,11 +268,14 @@ def fit_logged(config, trajectories, out_dir, progress: bool = True, *, data_fil
     if not config.gate.enabled:
         return learn_from_runs(config, trajectories, out_dir, progress, data_files=data_files)
     fit, held_out = split_runs(trajectories, holdout)
+    horizon = config.mpc_settings().horizon
+    window = config.data.window if config.model.kind in ("lstm", "physics_lstm") else 1
+    _start_samples(held_out, window, horizon, 1)  # enough held-out samples for the gate, before the fit's work
     nominal = FlexibleArm(ArmParams(n_modes=config.plant.n_modes))
 
     def choose(models):
         decision = offline_gate(
-            {m.kind: (m.arm, m.residual) for m in models}, nominal, held_out, horizon=config.mpc_settings().horizon,
+            {m.kind: (m.arm, m.residual) for m in models}, nominal, held_out, horizon=horizon,
             dt=config.data.dt, substeps=config.plant.substeps, margin=config.gate.margin, progress=progress,
         )  # fmt: skip
         return decision.chosen, {**decision.as_dict(), "holdout": holdout}

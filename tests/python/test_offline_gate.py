@@ -183,3 +183,12 @@ def test_fit_on_logs_without_the_gate_uses_all_of_them_and_says_so(tmp_path, cap
     assert "validation gate: not run ([gate] enabled = false): the fitted model is used" in printed.out
     metrics = json.loads((out / "fit_metrics.json").read_text())
     assert metrics["gate"] is None and metrics["rounds"] == [{"round": 0, "transitions": 2000}]
+
+
+def test_fit_on_logs_too_short_for_the_gate_stops_before_any_work(tmp_path, capsys):
+    short = record(RobotWithFriction(), np.zeros(8), paper_excitation(50, DT), dt=DT)  # 10 held-out transitions
+    path = save_run(short, tmp_path / "short.npz")
+    out = tmp_path / "out"
+    assert cli.main(["fit", "--quiet", "--out", str(out), "--data", str(path), "--kind", "physics"]) == 2
+    assert "held_out: no run has 21 transitions (1 of history for a window, a horizon of 20)" in capsys.readouterr().err
+    assert not out.exists()
