@@ -28,11 +28,20 @@ FIGURES = ["fig5_residuals.png", "fig6_tracking_error.png", "fig7_torques.png", 
 
 
 def tiny_config(seeds=1):
-    """Smaller than --quick: a 10 s data set and 0.5 s closed loops, so that the pipeline can run twice."""
+    """Smaller than --quick: a 10 s data set and 0.5 s closed loops, so that the pipeline can run twice; no gate (it
+    would refuse the tiny LSTM: tests/python/test_validation_gate.py tests it)."""
     config = load_config(None, quick=True, seeds=seeds)
-    return config.with_values({"data": {"duration": 10.0}, "model": {"hidden": 8}, "experiment": {"run_time": 0.5}})
+    return config.with_values(
+        {
+            "data": {"duration": 10.0},
+            "model": {"hidden": 8},
+            "experiment": {"run_time": 0.5},
+            "gate": {"enabled": False},
+        }
+    )
 
 
+@pytest.mark.filterwarnings("ignore::lbmpc.validation_gate.GateWarning")  # the gate may refuse the quick LSTM
 def test_reproduce_quick_writes_every_field_and_valid_figures(tmp_path, capsys):
     assert cli_main(["reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())

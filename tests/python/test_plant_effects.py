@@ -192,7 +192,7 @@ def test_tilt_gravity_torque_at_joint_1_stays_within_5_newton_metres_at_level_0_
     assert min(worst) >= 1.5  # large enough to matter against |u| <= 20 N m
 
 
-def test_arm_params_hold_the_memoryless_effects_and_the_oracle_is_exact_only_without_memory():
+def test_arm_params_hold_the_memoryless_effects_and_the_oracle_is_exact_only_without_backlash():
     params = lbmpc.ArmParams().perturbed(0.2, 0)
     friction = draw_effects("friction", 0.2, 0)
     exact = friction.arm_params(params)
@@ -204,8 +204,14 @@ def test_arm_params_hold_the_memoryless_effects_and_the_oracle_is_exact_only_wit
     assert params.viscous_1 == 0.0 and params.gravity_x == 0.0  # a copy: the argument is unchanged
     assert oracle_params(params, friction) == exact
     assert oracle_params(params, None) == params
-    for family in ("actuator", "backlash", "full"):
+    for family in ("backlash", "full"):
         assert oracle_params(params, draw_effects(family, 0.2, 0)) is None
+    actuator = draw_effects("actuator", 0.2, 0)
+    with_actuators = oracle_params(params, actuator)  # the arm with its actuators' states
+    assert (with_actuators.actuator_lag_1, with_actuators.actuator_lag_2) == actuator.lag
+    assert with_actuators.input_delay == actuator.delay == 1
+    assert lbmpc.FlexibleArm(with_actuators).nx == 8 + 2 + 2  # lag torques and one queued command
+    assert ActualPlant(params, effects=actuator, noise_variance=0.0, substeps=10).actuator_state().shape == (4,)
     plant = ActualPlant(params, effects=friction, noise_variance=0.0)
     assert plant.arm.params == exact
 
