@@ -66,7 +66,7 @@ def test_overrides_apply_on_top_of_the_file(tmp_path):
             "[model]\nwidth = 3",
             "[model] width: unknown key (expected one of dropout, friction_prior_std, gravity, gravity_prior_std",
         ),
-        ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric or physics or hybrid, got 'gp'"),
+        ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric or physics or hybrid or physics_lstm, got 'gp'"),
         ("[model]\ngravity = 1", "[model] gravity: expected true or false, got 1"),
         ("[gate]\nenabled = 0", "[gate] enabled: expected true or false, got 0"),
         ("[gate]\npaths = 0", "[gate] paths: expected 1..100, got 0"),
