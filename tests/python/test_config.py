@@ -23,9 +23,12 @@ def write(tmp_path, text):
 def test_the_paper_config_file_holds_the_defaults():
     # configs/paper.toml restates every default of the fit tables and of [experiment]; [mpc] and [feedback] set
     # some fields of MpcSettings and FeedbackSettings to their library defaults.
+    # The one exception: [gate] enabled = false, the paper's method as published (the library's default is on).
     config = cfg.load(CONFIGS / "paper.toml")
     for table in cfg.TABLE_CLASSES:
-        assert getattr(config, table) == getattr(cfg.Config(), table), table
+        default = getattr(cfg.Config(), table)
+        expected = replace(default, enabled=False) if table == "gate" else default
+        assert getattr(config, table) == expected, table
     assert config.mpc == {"horizon": 20, "u_max": 20.0, "du_max": 1.0}
     assert config.feedback == {"q_tip": 1e4, "r_increment": 1e-2}
     assert (config.model.hidden, config.model.layers, config.model.dropout) == (512, 2, 0.3)
@@ -66,7 +69,10 @@ def test_overrides_apply_on_top_of_the_file(tmp_path):
             "[model]\nwidth = 3",
             "[model] width: unknown key (expected one of dropout, friction_prior_std, gravity, gravity_prior_std",
         ),
-        ('[model]\nkind = "gp"', "[model] kind: expected lstm or linear or parametric or physics or hybrid or physics_lstm, got 'gp'"),
+        (
+            '[model]\nkind = "gp"',
+            "[model] kind: expected lstm or linear or parametric or physics or hybrid or physics_lstm, got 'gp'",
+        ),
         ("[model]\ngravity = 1", "[model] gravity: expected true or false, got 1"),
         ("[gate]\nenabled = 0", "[gate] enabled: expected true or false, got 0"),
         ("[gate]\npaths = 0", "[gate] paths: expected 1..100, got 0"),
