@@ -36,8 +36,10 @@ const EffectField kEffectFields[] = {
     {"gravity_y", &ArmParams::gravity_y, "in-plane gravity along the base y axis [m/s^2]"},
     {"c_L1", &ArmParams::c_L1, "distance of link 1's centre of mass from joint 1 [m], >= 0 (gravity only)"},
 };
+/// The actuator fields after them: actuator_lag_1, actuator_lag_2 and input_delay.
 constexpr std::size_t kBaseStateSize = 12;
-constexpr std::size_t kStateSize = kBaseStateSize + std::size(kEffectFields);
+constexpr std::size_t kEffectStateSize = kBaseStateSize + std::size(kEffectFields);
+constexpr std::size_t kStateSize = kEffectStateSize + 3;
 
 bool effects_at_defaults(const ArmParams& p) {
   const ArmParams defaults;
@@ -46,7 +48,14 @@ bool effects_at_defaults(const ArmParams& p) {
   return true;
 }
 
-/// The keyword form; the friction, gravity and c_L1 fields only when one differs from its default.
+bool actuators_at_defaults(const ArmParams& p) {
+  const ArmParams defaults;
+  return p.actuator_lag_1 == defaults.actuator_lag_1 && p.actuator_lag_2 == defaults.actuator_lag_2 &&
+         p.input_delay == defaults.input_delay;
+}
+
+/// The keyword form; the friction, gravity and c_L1 fields, and the actuator fields, only when one of the group
+/// differs from its default.
 std::string params_repr(const ArmParams& p) {
   std::ostringstream s;
   s.precision(17);
@@ -55,34 +64,48 @@ std::string params_repr(const ArmParams& p) {
     << ", m_L2=" << p.m_L2 << ", n_modes=" << p.n_modes << ", damping_ratio=" << p.damping_ratio;
   if (!effects_at_defaults(p))
     for (const EffectField& field : kEffectFields) s << ", " << field.name << "=" << p.*field.member;
+  if (!actuators_at_defaults(p)) {
+    s << ", actuator_lag_1=" << p.actuator_lag_1 << ", actuator_lag_2=" << p.actuator_lag_2
+      << ", input_delay=" << p.input_delay;
+  }
   s << ")";
   return s.str();
 }
 
-/// The 12 base values in constructor order, then the effect fields.
+/// The 12 base values in constructor order, then the effect fields, then the actuator fields.
 py::tuple params_state(const ArmParams& p) {
   py::tuple t(kStateSize);
   const py::tuple base = py::make_tuple(p.L1, p.m_L1, p.J_L1, p.I_h, p.rhoA, p.EI, p.M_j, p.I_j, p.L2, p.m_L2,
                                         p.n_modes, p.damping_ratio);
   for (std::size_t k = 0; k < kBaseStateSize; ++k) t[k] = base[k];
   for (std::size_t k = 0; k < std::size(kEffectFields); ++k) t[kBaseStateSize + k] = p.*kEffectFields[k].member;
+  t[kEffectStateSize] = p.actuator_lag_1;
+  t[kEffectStateSize + 1] = p.actuator_lag_2;
+  t[kEffectStateSize + 2] = p.input_delay;
   return t;
 }
 
-/// From params_state(), or from the 12-value state of parameters pickled before the effect fields existed.
+/// From params_state(), or from the 12- or 23-value state of parameters pickled before the effect or the actuator
+/// fields existed.
 ArmParams params_from_state(const py::tuple& t) {
-  if (t.size() != kBaseStateSize && t.size() != kStateSize) {
+  if (t.size() != kBaseStateSize && t.size() != kEffectStateSize && t.size() != kStateSize) {
     throw py::value_error("ArmParams pickle: expected a tuple of " + std::to_string(kStateSize) + " (or " +
-                          std::to_string(kBaseStateSize) + ") values, got " + std::to_string(t.size()));
+                          std::to_string(kEffectStateSize) + " or " + std::to_string(kBaseStateSize) +
+                          ") values, got " + std::to_string(t.size()));
   }
   ArmParams p;
   double* const base[] = {&p.L1, &p.m_L1, &p.J_L1, &p.I_h, &p.rhoA, &p.EI, &p.M_j, &p.I_j, &p.L2, &p.m_L2};
   for (std::size_t k = 0; k < std::size(base); ++k) *base[k] = t[k].cast<double>();
   p.n_modes = t[10].cast<int>();
   p.damping_ratio = t[11].cast<double>();
-  if (t.size() == kStateSize)
+  if (t.size() >= kEffectStateSize)
     for (std::size_t k = 0; k < std::size(kEffectFields); ++k)
       p.*kEffectFields[k].member = t[kBaseStateSize + k].cast<double>();
+  if (t.size() == kStateSize) {
+    p.actuator_lag_1 = t[kEffectStateSize].cast<double>();
+    p.actuator_lag_2 = t[kEffectStateSize + 1].cast<double>();
+    p.input_delay = t[kEffectStateSize + 2].cast<int>();
+  }
   p.validate();
   return p;
 }
@@ -92,14 +115,15 @@ bool params_equal(const ArmParams& a, const ArmParams& b) {
                a.EI == b.EI && a.M_j == b.M_j && a.I_j == b.I_j && a.L2 == b.L2 && a.m_L2 == b.m_L2 &&
                a.n_modes == b.n_modes && a.damping_ratio == b.damping_ratio;
   for (const EffectField& field : kEffectFields) equal = equal && a.*field.member == b.*field.member;
-  return equal;
+  return equal && a.actuator_lag_1 == b.actuator_lag_1 && a.actuator_lag_2 == b.actuator_lag_2 &&
+         a.input_delay == b.input_delay;
 }
 
 ArmParams make_params(double L1, double m_L1, double J_L1, double I_h, double rhoA, double EI, double M_j, double I_j,
                       double L2, double m_L2, int n_modes, double damping_ratio, double viscous_1, double viscous_2,
                       double coulomb_1, double coulomb_2, double stribeck_1, double stribeck_2,
                       double stribeck_velocity, double friction_smoothing, double gravity_x, double gravity_y,
-                      double c_L1) {
+                      double c_L1, double actuator_lag_1, double actuator_lag_2, int input_delay) {
   ArmParams p;
   p.L1 = L1;
   p.m_L1 = m_L1;
@@ -124,6 +148,9 @@ ArmParams make_params(double L1, double m_L1, double J_L1, double I_h, double rh
   p.gravity_x = gravity_x;
   p.gravity_y = gravity_y;
   p.c_L1 = c_L1;
+  p.actuator_lag_1 = actuator_lag_1;
+  p.actuator_lag_2 = actuator_lag_2;
+  p.input_delay = input_delay;
   p.validate();
   return p;
 }
@@ -159,9 +186,13 @@ void bind_arm(py::module_& m) {
            py::arg("stribeck_2") = nominal.stribeck_2, py::arg("stribeck_velocity") = nominal.stribeck_velocity,
            py::arg("friction_smoothing") = nominal.friction_smoothing, py::arg("gravity_x") = nominal.gravity_x,
            py::arg("gravity_y") = nominal.gravity_y, py::arg("c_L1") = nominal.c_L1,
+           py::arg("actuator_lag_1") = nominal.actuator_lag_1, py::arg("actuator_lag_2") = nominal.actuator_lag_2,
+           py::arg("input_delay") = nominal.input_delay,
            "Validated parameters (ValueError when out of range). Joint friction of joint j at the joint rate w: "
            "viscous_j w + (coulomb_j + stribeck_j exp(-(w / stribeck_velocity)^2)) tanh(w / friction_smoothing); "
-           "gravity (gravity_x, gravity_y) in the base frame. The defaults are without friction and gravity.")
+           "gravity (gravity_x, gravity_y) in the base frame; a first-order torque lag of time constant "
+           "actuator_lag_j [s] per joint and an input delay of input_delay samples, which add the actuators' states "
+           "to FlexibleArm's state. The defaults are without friction, gravity and actuator dynamics.")
       .def_readwrite("L1", &ArmParams::L1, "length of rigid link 1 [m]")
       .def_readwrite("m_L1", &ArmParams::m_L1, "mass of link 1 [kg] (enters the inertia only through J_L1)")
       .def_readwrite("J_L1", &ArmParams::J_L1, "inertia of link 1 about joint 1 [kg m^2]")
@@ -185,8 +216,16 @@ void bind_arm(py::module_& m) {
       .def_readwrite("gravity_x", &ArmParams::gravity_x, kEffectFields[8].doc)
       .def_readwrite("gravity_y", &ArmParams::gravity_y, kEffectFields[9].doc)
       .def_readwrite("c_L1", &ArmParams::c_L1, kEffectFields[10].doc)
+      .def_readwrite("actuator_lag_1", &ArmParams::actuator_lag_1,
+                     "time constant of joint 1's first-order torque lag [s], >= 0; 0 = none")
+      .def_readwrite("actuator_lag_2", &ArmParams::actuator_lag_2,
+                     "time constant of joint 2's first-order torque lag [s], >= 0; 0 = none")
+      .def_readwrite("input_delay", &ArmParams::input_delay, "delay of the torque command [whole samples], 0..8")
       .def("has_friction", &ArmParams::has_friction, "any joint friction coefficient nonzero")
       .def("has_gravity", &ArmParams::has_gravity, "any gravity component nonzero")
+      .def("has_actuator_lag", &ArmParams::has_actuator_lag, "any actuator lag time constant nonzero")
+      .def("n_actuator_states", &ArmParams::n_actuator_states,
+           "the states the actuators add to FlexibleArm's: 2 lag torques (with a lag) + 2 input_delay commands")
       .def("validate", &ArmParams::validate, "ValueError naming the first parameter out of range.")
       .def("perturbed", &ArmParams::perturbed, py::arg("level"), py::arg("seed"),
            "Copy with every inertial and stiffness parameter scaled by (1 +- level), signs drawn from seed.")
@@ -198,10 +237,15 @@ void bind_arm(py::module_& m) {
 
   py::class_<FlexibleArm>(m, "FlexibleArm",
                           "Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m], x = [q, qd], "
-                          "u = joint torques [N m].")
+                          "u = joint torques [N m]. With ArmParams actuator fields x = [q, qd, tau_lag (2, with a "
+                          "lag), queued commands (2 input_delay, oldest first)] and step() is one sample of the arm "
+                          "with its actuators (docs/model.md).")
       .def(py::init<const ArmParams&>(), py::arg("params") = ArmParams())
       .def_property_readonly("nq", &FlexibleArm::nq)
-      .def_property_readonly("nx", &FlexibleArm::nx)
+      .def_property_readonly("nx", &FlexibleArm::nx, "state length: physical_nx + n_actuator_states")
+      .def_property_readonly("physical_nx", &FlexibleArm::physical_nx, "length of [q, qd]: 2 nq")
+      .def_property_readonly("n_actuator_states", &FlexibleArm::n_actuator_states,
+                             "lag torques (2, with a lag) and queued commands (2 input_delay) at the end of x")
       .def_property_readonly("nu", &FlexibleArm::nu)
       .def_property_readonly("n_modes", [](const FlexibleArm& a) { return a.params().n_modes; })
       .def_property_readonly("params", [](const FlexibleArm& a) { return a.params(); }, "a copy of the parameters")
@@ -223,13 +267,15 @@ void bind_arm(py::module_& m) {
           [](const FlexibleArm& a, const py::object& x, const py::object& u) {
             return a.dynamics(to_vector(x, "x", a.nx()), to_vector(u, "u", a.nu()));
           },
-          py::arg("x"), py::arg("u"), "xdot = f(x, u), (nx,)")
+          py::arg("x"), py::arg("u"),
+          "xdot = f(x, u), (nx,); RuntimeError for the arm with actuator states (a sampled model: use step())")
       .def(
           "step",
           [](const FlexibleArm& a, const py::object& x, const py::object& u, double dt, int substeps) {
             return a.step(to_vector(x, "x", a.nx()), to_vector(u, "u", a.nu()), dt, substeps);
           },
-          py::arg("x"), py::arg("u"), py::arg("dt"), py::arg("substeps") = 1, "RK4 step of length dt [s], (nx,)")
+          py::arg("x"), py::arg("u"), py::arg("dt"), py::arg("substeps") = 1,
+          "RK4 step of length dt [s], (nx,); with actuator states one sample (the delay counts steps)")
       .def(
           "step_batch",
           [](const FlexibleArm& a, const py::object& X, const py::object& U, double dt, int substeps) {
@@ -262,10 +308,10 @@ void bind_arm(py::module_& m) {
       .def(
           "tip_jacobian",
           [](const FlexibleArm& a, const py::object& x) { return a.tip_jacobian(to_vector(x, "x", a.nx())); },
-          py::arg("x"), "d tip_position / dx, (2, nx)")
+          py::arg("x"), "d tip_position / dx, (2, nx) (zero on the rate and actuator columns)")
       .def(
           "energy", [](const FlexibleArm& a, const py::object& x) { return a.energy(to_vector(x, "x", a.nx())); },
-          py::arg("x"), "T + V [J]: kinetic, elastic and (with gravity) gravitational energy")
+          py::arg("x"), "T + V [J]: kinetic, elastic and (with gravity) gravitational energy of the arm")
       .def("__repr__", [](const FlexibleArm& a) { return "FlexibleArm(" + params_repr(a.params()) + ")"; });
 
   m.def(

@@ -303,7 +303,123 @@ class ArmKernel {
     rk4_integrate_linearized<NX, 2>(rhs, x, u, dt, substeps, x_next, A, B);
   }
 
+  /// The actuator states' place in x and the lag's factors over one sample of dt in `substeps` substeps of h:
+  /// e^(-h / T), the first substep's mean weight (T / h) (1 - e^(-h / T)) and e^(-dt / T) (all 0 for T = 0).
+  struct Actuators {
+    bool lag;
+    int delay, lag_offset, queue_offset;
+    Input step_decay, first_weight, end_decay;
+  };
+
+  Actuators actuators(double dt, int substeps) const {
+    Actuators a;
+    a.lag = p_.has_actuator_lag();
+    a.delay = p_.input_delay;
+    a.lag_offset = NX;
+    a.queue_offset = NX + (a.lag ? 2 : 0);
+    const double h = dt / substeps, T[2] = {p_.actuator_lag_1, p_.actuator_lag_2};
+    for (int j = 0; j < 2; ++j) {
+      const bool on = T[j] > 0.0;
+      a.step_decay[j] = on ? std::exp(-h / T[j]) : 0.0;
+      a.first_weight[j] = on ? (T[j] / h) * (1.0 - a.step_decay[j]) : 0.0;
+      a.end_decay[j] = on ? std::exp(-dt / T[j]) : 0.0;
+    }
+    return a;
+  }
+
+  /// One sample of the arm with actuator states (FlexibleArm's class comment). x_next may alias x.
+  template <class In, class Out>
+  void actuated_step(const In& x, const Input& u, double dt, int substeps, Out&& x_next) const {
+    const Actuators act = actuators(dt, substeps);
+    State state = x.template head<NX>(), next;
+    const Input applied = act.delay > 0 ? Input(x.template segment<2>(act.queue_offset)) : u;
+    const Input lag = act.lag ? Input(x.template segment<2>(act.lag_offset)) : Input::Zero();
+    if (act.lag) {
+      const double h = dt / substeps;
+      const Input offset = lag - applied;
+      Input weight = act.first_weight;
+      for (int i = 0; i < substeps; ++i) {
+        step(state, applied + offset.cwiseProduct(weight), h, 1, next);
+        state = next;
+        weight = weight.cwiseProduct(act.step_decay);
+      }
+      x_next.template segment<2>(act.lag_offset) = applied + offset.cwiseProduct(act.end_decay);
+    } else {
+      step(state, applied, dt, substeps, next);
+      state = next;
+    }
+    x_next.template head<NX>() = state;
+    shift_queue(act, x, u, x_next);
+  }
+
+  /// actuated_step with its Jacobians A (nx x nx) and B (nx x 2): the per-substep RK4 Jacobians chained, the lag
+  /// linear in its state and the applied command, the queue a shift.
+  template <class In, class Out, class StateJacobian, class InputJacobian>
+  void actuated_linearize(const In& x, const Input& u, double dt, int substeps, Out&& x_next, StateJacobian& A,
+                          InputJacobian& B) const {
+    const Actuators act = actuators(dt, substeps);
+    State state = x.template head<NX>(), next;
+    const Input applied = act.delay > 0 ? Input(x.template segment<2>(act.queue_offset)) : u;
+    // d [q, qdot]' / d [q, qdot, tau_lag, applied command]
+    Eigen::Matrix<double, NX, NX + 4> J;
+    StateMatrix step_x;
+    InputMatrix step_u;
+    Input lag_gain = Input::Zero();  // d tau_lag' / d applied (diagonal)
+    if (act.lag) {
+      const double h = dt / substeps;
+      const Input offset = Input(x.template segment<2>(act.lag_offset)) - applied;
+      Input weight = act.first_weight;
+      Eigen::Matrix<double, NX, NX + 4> chained;
+      J.setZero();
+      J.template leftCols<NX>().setIdentity();
+      for (int i = 0; i < substeps; ++i) {
+        linearize(state, applied + offset.cwiseProduct(weight), h, 1, next, step_x, step_u);
+        state = next;
+        chained.noalias() = step_x.lazyProduct(J);
+        J = chained;
+        J.template middleCols<2>(NX) += step_u * weight.asDiagonal();
+        J.template rightCols<2>() += step_u * (Input::Ones() - weight).asDiagonal();
+        weight = weight.cwiseProduct(act.step_decay);
+      }
+      lag_gain = Input::Ones() - act.end_decay;
+      x_next.template segment<2>(act.lag_offset) = applied + offset.cwiseProduct(act.end_decay);
+    } else {
+      linearize(state, applied, dt, substeps, next, step_x, step_u);
+      state = next;
+      J.template leftCols<NX>() = step_x;
+      J.template rightCols<2>() = step_u;
+    }
+    A.setZero();
+    B.setZero();
+    A.template topLeftCorner<NX, NX>() = J.template leftCols<NX>();
+    if (act.lag) {
+      A.template block<NX, 2>(0, act.lag_offset) = J.template middleCols<2>(NX);
+      A.template block<2, 2>(act.lag_offset, act.lag_offset) = act.end_decay.asDiagonal();
+    }
+    if (act.delay > 0) {
+      A.template block<NX, 2>(0, act.queue_offset) = J.template rightCols<2>();
+      if (act.lag) A.template block<2, 2>(act.lag_offset, act.queue_offset) = lag_gain.asDiagonal();
+      for (int k = 0; k + 1 < act.delay; ++k)
+        A.template block<2, 2>(act.queue_offset + 2 * k, act.queue_offset + 2 * k + 2).setIdentity();
+      B.template block<2, 2>(act.queue_offset + 2 * (act.delay - 1), 0).setIdentity();
+    } else {
+      B.template topRows<NX>() = J.template rightCols<2>();
+      if (act.lag) B.template block<2, 2>(act.lag_offset, 0) = lag_gain.asDiagonal();
+    }
+    x_next.template head<NX>() = state;
+    shift_queue(act, x, u, x_next);
+  }
+
  private:
+  /// queue' = [queue[1:], u], oldest first; forward, so that x_next may alias x.
+  template <class In, class Out>
+  static void shift_queue(const Actuators& act, const In& x, const Input& u, Out& x_next) {
+    if (act.delay == 0) return;
+    for (int k = 0; k + 1 < act.delay; ++k)
+      x_next.template segment<2>(act.queue_offset + 2 * k) = x.template segment<2>(act.queue_offset + 2 * k + 2);
+    x_next.template segment<2>(act.queue_offset + 2 * (act.delay - 1)) = u;
+  }
+
   const ArmParams& p_;
   const BeamModalIntegrals& beam_;
   Eigen::Map<const Modes> mass_shape_, moment_shape_;
@@ -315,7 +431,10 @@ class ArmKernel {
 };
 
 FlexibleArm::FlexibleArm(const ArmParams& params)
-    : params_(params), has_friction_(params.has_friction()), has_gravity_(params.has_gravity()) {
+    : params_(params),
+      has_friction_(params.has_friction()),
+      has_gravity_(params.has_gravity()),
+      n_actuator_states_(params.n_actuator_states()) {
   params_.validate();
   const int m = params_.n_modes;
   const CantileverModes modes(params_.L2, params_.m_L2 / (params_.rhoA * params_.L2), m);
@@ -365,6 +484,11 @@ Eigen::VectorXd FlexibleArm::dynamics(const Eigen::Ref<const Eigen::VectorXd>& x
                                       const Eigen::Ref<const Eigen::VectorXd>& u) const {
   require_size(x, "x", nx());
   require_size(u, "u", nu());
+  if (n_actuator_states_ > 0) {
+    throw std::logic_error(
+        "dynamics: not defined for the arm with actuator states (n_actuator_states = " +
+        std::to_string(n_actuator_states_) + "), a sampled model (input delay, lag over the sample): use step()");
+  }
   return with_positions(params_.n_modes, [&](auto positions) -> Eigen::VectorXd {
     using Kernel = ArmKernel<decltype(positions)::value>;
     typename Kernel::State xdot;
@@ -377,6 +501,10 @@ void FlexibleArm::step_into(const Eigen::Ref<const Eigen::VectorXd>& x, const Ei
                             double dt, int substeps, Eigen::Ref<Eigen::VectorXd> x_next, ArmWorkspace& /*ws*/) const {
   with_positions(params_.n_modes, [&](auto positions) {
     using Kernel = ArmKernel<decltype(positions)::value>;
+    if (n_actuator_states_ > 0) {
+      Kernel(*this).actuated_step(x, u, dt, substeps, x_next);
+      return;
+    }
     typename Kernel::State next;
     Kernel(*this).step(x, u, dt, substeps, next);
     x_next = next;
@@ -389,6 +517,10 @@ void FlexibleArm::linearize_into(const Eigen::Ref<const Eigen::VectorXd>& x,
                                  Eigen::Ref<Eigen::MatrixXd> B, ArmWorkspace& /*ws*/) const {
   with_positions(params_.n_modes, [&](auto positions) {
     using Kernel = ArmKernel<decltype(positions)::value>;
+    if (n_actuator_states_ > 0) {
+      Kernel(*this).actuated_linearize(x, u, dt, substeps, x_next, A, B);
+      return;
+    }
     typename Kernel::State next;
     typename Kernel::StateMatrix state_jacobian;
     typename Kernel::InputMatrix input_jacobian;
@@ -404,6 +536,12 @@ void FlexibleArm::step_batch_into(const Eigen::Ref<const RowMatrix>& X, const Ei
   with_positions(params_.n_modes, [&](auto positions) {
     using Kernel = ArmKernel<decltype(positions)::value>;
     const Kernel kernel(*this);
+    if (n_actuator_states_ > 0) {
+      for (Eigen::Index row = 0; row < X.rows(); ++row)
+        kernel.actuated_step(X.row(row).transpose(), U.row(row).transpose(), dt, substeps,
+                             X_next.row(row).transpose());
+      return;
+    }
     typename Kernel::State x, next;
     typename Kernel::Input u;
     for (Eigen::Index row = 0; row < X.rows(); ++row) {
@@ -495,7 +633,7 @@ Eigen::MatrixXd FlexibleArm::tip_jacobian(const Eigen::Ref<const Eigen::VectorXd
 double FlexibleArm::energy(const Eigen::Ref<const Eigen::VectorXd>& x) const {
   require_size(x, "x", nx());
   const auto q = x.head(nq());
-  const auto qd = x.tail(nq());
+  const auto qd = x.segment(nq(), nq());
   const Eigen::MatrixXd M = mass_matrix(q);
   const double mechanical = 0.5 * qd.dot(M * qd) + 0.5 * q.dot(stiffness_ * q);
   if (!has_gravity_) return mechanical;

@@ -48,6 +48,10 @@ bool ArmParams::has_friction() const {
 
 bool ArmParams::has_gravity() const { return gravity_x != 0.0 || gravity_y != 0.0; }
 
+bool ArmParams::has_actuator_lag() const { return actuator_lag_1 != 0.0 || actuator_lag_2 != 0.0; }
+
+int ArmParams::n_actuator_states() const { return (has_actuator_lag() ? 2 : 0) + 2 * input_delay; }
+
 void ArmParams::validate() const {
   require_positive("L1", L1);
   require_positive("m_L1", m_L1);
@@ -73,6 +77,12 @@ void ArmParams::validate() const {
   require_finite("gravity_x", gravity_x);
   require_finite("gravity_y", gravity_y);
   require_nonnegative("c_L1", c_L1);
+  require_nonnegative("actuator_lag_1", actuator_lag_1);
+  require_nonnegative("actuator_lag_2", actuator_lag_2);
+  if (input_delay < 0 || input_delay > kMaxInputDelay) {
+    throw std::invalid_argument("ArmParams.input_delay: expected an integer in 0.." + std::to_string(kMaxInputDelay) +
+                                " [samples], got " + std::to_string(input_delay));
+  }
 }
 
 ArmParams ArmParams::perturbed(double level, std::uint64_t seed) const {
@@ -115,6 +125,12 @@ std::string ArmParams::fingerprint() const {
                                     defaults.gravity_y,         defaults.c_L1};
   if (!std::equal(std::begin(effects), std::end(effects), std::begin(default_effects)))
     for (double value : effects) mix_value(value);
+  if (actuator_lag_1 != defaults.actuator_lag_1 || actuator_lag_2 != defaults.actuator_lag_2 ||
+      input_delay != defaults.input_delay) {
+    mix_value(actuator_lag_1);
+    mix_value(actuator_lag_2);
+    mix(static_cast<std::uint64_t>(input_delay));
+  }
   char text[17];
   std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(hash));
   return text;

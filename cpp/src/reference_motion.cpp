@@ -180,7 +180,7 @@ ReferenceMotionPlanner::ReferenceMotionPlanner(const FlexibleArm& nominal, const
   x_next_ = Eigen::VectorXd::Zero(nx_);
   ds_ = Eigen::VectorXd::Zero(ns_);
   rates_ = Eigen::VectorXd::Zero(nx_);
-  rates_.tail(arm_.nq()).setConstant(settings_.rest_weight);
+  rates_.segment(arm_.nq(), arm_.nq()).setConstant(settings_.rest_weight);  // the rates of [q, qdot]
   Qww_.setZero();
   Qw_.setZero();
   mpc_window_ = Eigen::MatrixXd::Zero(mpc_.settings().horizon, 2);

@@ -57,9 +57,12 @@ class ArmParams:
         gravity_x: float = 0.0,
         gravity_y: float = 0.0,
         c_L1: float = 0.15,
+        actuator_lag_1: float = 0.0,
+        actuator_lag_2: float = 0.0,
+        input_delay: int = 0,
     ) -> None:
         """
-        Validated parameters (ValueError when out of range). Joint friction of joint j at the joint rate w: viscous_j w + (coulomb_j + stribeck_j exp(-(w / stribeck_velocity)^2)) tanh(w / friction_smoothing); gravity (gravity_x, gravity_y) in the base frame. The defaults are without friction and gravity.
+        Validated parameters (ValueError when out of range). Joint friction of joint j at the joint rate w: viscous_j w + (coulomb_j + stribeck_j exp(-(w / stribeck_velocity)^2)) tanh(w / friction_smoothing); gravity (gravity_x, gravity_y) in the base frame; a first-order torque lag of time constant actuator_lag_j [s] per joint and an input delay of input_delay samples, which add the actuators' states to FlexibleArm's state. The defaults are without friction, gravity and actuator dynamics.
         """
     def __ne__(self, arg0: ArmParams) -> bool: ...
     def __repr__(self) -> str: ...
@@ -68,6 +71,10 @@ class ArmParams:
         """
         16 hex digits identifying these parameters.
         """
+    def has_actuator_lag(self) -> bool:
+        """
+        any actuator lag time constant nonzero
+        """
     def has_friction(self) -> bool:
         """
         any joint friction coefficient nonzero
@@ -75,6 +82,10 @@ class ArmParams:
     def has_gravity(self) -> bool:
         """
         any gravity component nonzero
+        """
+    def n_actuator_states(self) -> int:
+        """
+        the states the actuators add to FlexibleArm's: 2 lag torques (with a lag) + 2 input_delay commands
         """
     def perturbed(self, level: float, seed: int) -> ArmParams:
         """
@@ -134,6 +145,20 @@ class ArmParams:
     @M_j.setter
     def M_j(self, arg0: float) -> None: ...
     @property
+    def actuator_lag_1(self) -> float:
+        """
+        time constant of joint 1's first-order torque lag [s], >= 0; 0 = none
+        """
+    @actuator_lag_1.setter
+    def actuator_lag_1(self, arg0: float) -> None: ...
+    @property
+    def actuator_lag_2(self) -> float:
+        """
+        time constant of joint 2's first-order torque lag [s], >= 0; 0 = none
+        """
+    @actuator_lag_2.setter
+    def actuator_lag_2(self, arg0: float) -> None: ...
+    @property
     def c_L1(self) -> float:
         """
         distance of link 1's centre of mass from joint 1 [m], >= 0 (gravity only)
@@ -182,6 +207,13 @@ class ArmParams:
         """
     @gravity_y.setter
     def gravity_y(self, arg0: float) -> None: ...
+    @property
+    def input_delay(self) -> int:
+        """
+        delay of the torque command [whole samples], 0..8
+        """
+    @input_delay.setter
+    def input_delay(self, arg0: int) -> None: ...
     @property
     def m_L1(self) -> float:
         """
@@ -248,7 +280,7 @@ class ArmParams:
 
 class FlexibleArm:
     """
-    Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m], x = [q, qd], u = joint torques [N m].
+    Planar rigid-flexible two-link arm: q = [theta1, theta2, delta_1..delta_m], x = [q, qd], u = joint torques [N m]. With ArmParams actuator fields x = [q, qd, tau_lag (2, with a lag), queued commands (2 input_delay, oldest first)] and step() is one sample of the arm with its actuators (docs/model.md).
     """
     def __init__(self, params: ArmParams = ...) -> None: ...
     def __repr__(self) -> str: ...
@@ -262,11 +294,11 @@ class FlexibleArm:
         """
     def dynamics(self, x: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
         """
-        xdot = f(x, u), (nx,)
+        xdot = f(x, u), (nx,); RuntimeError for the arm with actuator states (a sampled model: use step())
         """
     def energy(self, x: ArrayLike) -> float:
         """
-        T + V [J]: kinetic, elastic and (with gravity) gravitational energy
+        T + V [J]: kinetic, elastic and (with gravity) gravitational energy of the arm
         """
     def linearize(
         self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1
@@ -284,7 +316,7 @@ class FlexibleArm:
         """
     def step(self, x: ArrayLike, u: ArrayLike, dt: float, substeps: int = 1) -> NDArray[np.float64]:
         """
-        RK4 step of length dt [s], (nx,)
+        RK4 step of length dt [s], (nx,); with actuator states one sample (the delay counts steps)
         """
     def step_batch(self, X: ArrayLike, U: ArrayLike, dt: float, substeps: int = 1) -> NDArray[np.float64]:
         """
@@ -296,11 +328,16 @@ class FlexibleArm:
         """
     def tip_jacobian(self, x: ArrayLike) -> NDArray[np.float64]:
         """
-        d tip_position / dx, (2, nx)
+        d tip_position / dx, (2, nx) (zero on the rate and actuator columns)
         """
     def tip_position(self, x: ArrayLike) -> NDArray[np.float64]:
         """
         tip position in the base frame [m], (2,)
+        """
+    @property
+    def n_actuator_states(self) -> int:
+        """
+        lag torques (2, with a lag) and queued commands (2 input_delay) at the end of x
         """
     @property
     def n_modes(self) -> int: ...
@@ -309,11 +346,19 @@ class FlexibleArm:
     @property
     def nu(self) -> int: ...
     @property
-    def nx(self) -> int: ...
+    def nx(self) -> int:
+        """
+        state length: physical_nx + n_actuator_states
+        """
     @property
     def params(self) -> ArmParams:
         """
         a copy of the parameters
+        """
+    @property
+    def physical_nx(self) -> int:
+        """
+        length of [q, qd]: 2 nq
         """
 
 class FeatureLayout:

@@ -11,6 +11,8 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 #include "lbmpc/arm.hpp"
 #include "lbmpc/cantilever_modes.hpp"
@@ -44,7 +46,8 @@ ArmParams params_with(int n_modes, double damping_ratio = 0.01) {
   return p;
 }
 
-/// Angles of order `angle` rad, modal tip deflections of order `deflection` m, rates of order `rate`.
+/// Angles of order `angle` rad, modal tip deflections of order `deflection` m, rates of order `rate`; actuator
+/// states (lag torques, queued commands) of order 10 N m.
 VectorXd random_state(const FlexibleArm& arm, std::mt19937_64& rng, double angle = 1.5, double deflection = 0.05,
                       double rate = 1.0) {
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
@@ -55,6 +58,7 @@ VectorXd random_state(const FlexibleArm& arm, std::mt19937_64& rng, double angle
     x[i] = unit(rng) * (joint ? angle : deflection);
     x[nq + i] = unit(rng) * rate * (joint ? 1.0 : deflection);
   }
+  for (int i = arm.physical_nx(); i < arm.nx(); ++i) x[i] = 10.0 * unit(rng);
   return x;
 }
 
@@ -426,7 +430,10 @@ TEST_P(ArmModes, ZeroEffectsBitIdenticalToDefault) {
   p.stribeck_velocity = 0.3;
   p.friction_smoothing = 0.2;
   p.c_L1 = 0.1;
+  p.actuator_lag_2 = -0.0;
   const FlexibleArm zero(p);
+  ASSERT_EQ(zero.nx(), 2 * zero.nq());
+  ASSERT_EQ(zero.n_actuator_states(), 0);
   std::mt19937_64 rng(15);
   const VectorXd x = random_state(plain, rng);
   const VectorXd u = (VectorXd(2) << 7.0, -4.0).finished();
@@ -524,7 +531,7 @@ TEST(ArmParams, ValidateNamesTheBadParameter) {
   };
   for (double ArmParams::*field : {&ArmParams::viscous_1, &ArmParams::viscous_2, &ArmParams::coulomb_1,
                                    &ArmParams::coulomb_2, &ArmParams::stribeck_1, &ArmParams::stribeck_2,
-                                   &ArmParams::c_L1}) {
+                                   &ArmParams::c_L1, &ArmParams::actuator_lag_1, &ArmParams::actuator_lag_2}) {
     p = ArmParams();
     p.*field = -0.5;
     EXPECT_NE(message(p).find(">= 0, got -0.5"), std::string::npos) << message(p);
@@ -545,6 +552,16 @@ TEST(ArmParams, ValidateNamesTheBadParameter) {
   p = ArmParams();
   p.viscous_2 = -1.0;
   EXPECT_NE(message(p).find("viscous_2"), std::string::npos);
+  p = ArmParams();
+  p.actuator_lag_1 = std::nan("");
+  EXPECT_NE(message(p).find("ArmParams.actuator_lag_1: expected a finite value >= 0"), std::string::npos);
+  for (int delay : {-1, 9}) {
+    p = ArmParams();
+    p.input_delay = delay;
+    EXPECT_EQ(message(p), "ArmParams.input_delay: expected an integer in 0..8 [samples], got " + std::to_string(delay));
+  }
+  p.input_delay = 8;
+  EXPECT_EQ(message(p), "no exception");
 }
 
 // Parameter sets without the effect fields keep the fingerprints they had before the fields existed (saved models
@@ -556,7 +573,8 @@ TEST(ArmParams, FingerprintOfParametersWithoutEffectsUnchanged) {
   for (double ArmParams::*field : {&ArmParams::viscous_1, &ArmParams::viscous_2, &ArmParams::coulomb_1,
                                    &ArmParams::coulomb_2, &ArmParams::stribeck_1, &ArmParams::stribeck_2,
                                    &ArmParams::stribeck_velocity, &ArmParams::friction_smoothing,
-                                   &ArmParams::gravity_x, &ArmParams::gravity_y, &ArmParams::c_L1}) {
+                                   &ArmParams::gravity_x, &ArmParams::gravity_y, &ArmParams::c_L1,
+                                   &ArmParams::actuator_lag_1, &ArmParams::actuator_lag_2}) {
     const double original = p.*field;
     p.*field = original + 0.25;
     EXPECT_NE(p.fingerprint(), "5a89afec2e81ea79");
@@ -564,17 +582,25 @@ TEST(ArmParams, FingerprintOfParametersWithoutEffectsUnchanged) {
     p.*field = original;
     EXPECT_EQ(p.fingerprint(), "5a89afec2e81ea79");
   }
+  p.input_delay = 1;
+  EXPECT_NE(p.fingerprint(), "5a89afec2e81ea79");
+  p.input_delay = 0;
+  EXPECT_EQ(p.fingerprint(), "5a89afec2e81ea79");
   p.gravity_x = 1.0;
   ArmParams q = p;
   q.gravity_x = 2.0;
   EXPECT_NE(p.fingerprint(), q.fingerprint());
   // perturbed() keeps the effect fields as they are.
   p.coulomb_2 = 3.0;
+  p.actuator_lag_2 = 0.04;
+  p.input_delay = 3;
   const ArmParams perturbed = p.perturbed(0.3, 5);
   EXPECT_EQ(perturbed.gravity_x, 1.0);
   EXPECT_EQ(perturbed.coulomb_2, 3.0);
   EXPECT_EQ(perturbed.c_L1, p.c_L1);
   EXPECT_EQ(perturbed.stribeck_velocity, p.stribeck_velocity);
+  EXPECT_EQ(perturbed.actuator_lag_2, 0.04);
+  EXPECT_EQ(perturbed.input_delay, 3);
 }
 
 TEST(FlexibleArm, RejectsBadInput) {
@@ -597,10 +623,159 @@ TEST(FlexibleArm, RejectsBadInput) {
   EXPECT_THROW(arm.energy(nan_x), std::invalid_argument);
 }
 
+// ---- the arm with its actuators ---------------------------------------------------------------------------
+
+ArmParams with_actuators(int n_modes, double lag_1, double lag_2, int delay) {
+  ArmParams p = params_with(n_modes);
+  p.actuator_lag_1 = lag_1;
+  p.actuator_lag_2 = lag_2;
+  p.input_delay = delay;
+  return p;
+}
+
+TEST_P(ArmModes, ActuatorStateLayout) {
+  const int nq = 2 + GetParam();
+  const FlexibleArm lagged(with_actuators(GetParam(), 0.0, 0.03, 0));
+  EXPECT_EQ(lagged.physical_nx(), 2 * nq);
+  EXPECT_EQ(lagged.n_actuator_states(), 2);
+  EXPECT_EQ(lagged.nx(), 2 * nq + 2);
+  const FlexibleArm both(with_actuators(GetParam(), 0.05, 0.03, 3));
+  EXPECT_EQ(both.n_actuator_states(), 8);
+  EXPECT_EQ(both.nx(), 2 * nq + 8);
+  const FlexibleArm delayed(with_actuators(GetParam(), 0.0, 0.0, 2));
+  EXPECT_EQ(delayed.nx(), 2 * nq + 4);
+  EXPECT_LE(FlexibleArm(with_actuators(4, 0.1, 0.1, ArmParams::kMaxInputDelay)).nx(), FlexibleArm::kMaxStates);
+  // The arm's kinematics, energy and inertia stay on [q, qdot]: zero tip Jacobian on the actuator columns, the
+  // plain arm's energy.
+  const FlexibleArm plain(params_with(GetParam()));
+  std::mt19937_64 rng(21);
+  const VectorXd x = random_state(both, rng);
+  const VectorXd arm_state = x.head(2 * nq);
+  EXPECT_EQ(both.energy(x), plain.energy(arm_state));
+  EXPECT_TRUE((both.tip_position(x).array() == plain.tip_position(arm_state).array()).all());
+  const MatrixXd J = both.tip_jacobian(x);
+  EXPECT_TRUE((J.leftCols(2 * nq).array() == plain.tip_jacobian(arm_state).array()).all());
+  EXPECT_EQ(max_abs(J.rightCols(8)), 0.0);
+  EXPECT_THROW(both.dynamics(x, VectorXd::Zero(2)), std::logic_error);
+  EXPECT_THROW(both.step(arm_state, VectorXd::Zero(2), 0.01), std::invalid_argument);
+}
+
+// Lag on both joints or one, delays 0, 1 and 3 (and a delay alone), one and ten substeps: the exact Jacobians of
+// step() against central differences of it.
+TEST_P(ArmModes, ActuatedLinearizeMatchesCentralDifferencesOfStep) {
+  std::mt19937_64 rng(22);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  const double dt = 0.01, eps = 1e-6;
+  struct Case {
+    double lag_1, lag_2;
+    int delay;
+  };
+  for (const Case c : {Case{0.05, 0.03, 0}, Case{0.0, 0.04, 1}, Case{0.03, 0.0, 3}, Case{0.05, 0.07, 3},
+                       Case{0.0, 0.0, 1}, Case{0.0, 0.0, 3}}) {
+    const FlexibleArm arm(with_actuators(GetParam(), c.lag_1, c.lag_2, c.delay));
+    for (int substeps : {1, 10}) {
+      const VectorXd x = random_state(arm, rng, 1.5, 0.1, 1.5);
+      const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
+      MatrixXd A, B;
+      arm.linearize(x, u, dt, substeps, A, B);
+      MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
+      for (int k = 0; k < arm.nx(); ++k) {
+        VectorXd e = VectorXd::Zero(arm.nx());
+        e[k] = eps;
+        A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
+      }
+      for (int k = 0; k < 2; ++k) {
+        VectorXd e = VectorXd::Zero(2);
+        e[k] = eps;
+        B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / (2 * eps);
+      }
+      const std::string label = "lag " + std::to_string(c.lag_1) + ", " + std::to_string(c.lag_2) + " delay " +
+                                std::to_string(c.delay) + " substeps " + std::to_string(substeps);
+      EXPECT_LE(max_abs(A - A_fd), 1e-6 * max_abs(A_fd)) << label;
+      EXPECT_LE(max_abs(B - B_fd), 1e-6 * max_abs(B_fd)) << label;
+      ArmWorkspace ws(arm);
+      VectorXd from_step(arm.nx()), from_linearize(arm.nx());
+      arm.step_into(x, u, dt, substeps, from_step, ws);
+      arm.linearize_into(x, u, dt, substeps, from_linearize, A, B, ws);
+      EXPECT_LE(max_abs(from_step - from_linearize), 1e-14) << label;
+    }
+  }
+}
+
+// A delay of d samples: the arm with delay d under u_0, u_1, ... is the plain arm under 0 (d times), u_0, ...,
+// bit for bit, and its queue holds the last d commands, oldest first.
+TEST_P(ArmModes, InputDelayShiftsTheResponseByExactlyDSamples) {
+  const FlexibleArm plain(params_with(GetParam()));
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  for (int delay : {1, 3}) {
+    const FlexibleArm delayed(with_actuators(GetParam(), 0.0, 0.0, delay));
+    const int n = 40, nx = plain.nx();
+    std::vector<VectorXd> inputs;
+    for (int k = 0; k < n; ++k) inputs.push_back((VectorXd(2) << torque(rng), torque(rng)).finished());
+    VectorXd x = VectorXd::Zero(nx), z = VectorXd::Zero(delayed.nx());
+    for (int k = 0; k < n; ++k) {
+      x = plain.step(x, k >= delay ? inputs[k - delay] : VectorXd::Zero(2), 0.01, 3);
+      z = delayed.step(z, inputs[k], 0.01, 3);
+      ASSERT_TRUE((z.head(nx).array() == x.array()).all()) << "delay " << delay << " sample " << k;
+      for (int j = 0; j < delay; ++j) {
+        const VectorXd queued = k - delay + 1 + j >= 0 ? inputs[k - delay + 1 + j] : VectorXd::Zero(2);
+        EXPECT_TRUE((z.segment(nx + 2 * j, 2).array() == queued.array()).all()) << "queue " << j;
+      }
+    }
+    EXPECT_GT(x.head(2).cwiseAbs().maxCoeff(), 1e-3);
+  }
+}
+
+// The lag's step response from zero: tau after n samples = u (1 - e^(-n dt / T)) (63 % at n dt = T), and the
+// joint-1 angular momentum p = (M qdot)_0 -- theta1 is cyclic without gravity, and neither K nor D acts on the
+// joints, so dp/dt is the joint-1 torque -- equals its integral u (t - T (1 - e^(-t / T))).
+TEST_P(ArmModes, LagStepResponseIsFirstOrder) {
+  const double T1 = 0.05, T2 = 0.03, dt = 0.01;
+  const FlexibleArm arm(with_actuators(GetParam(), T1, T2, 0));
+  const int nq = arm.nq(), nx = arm.physical_nx();
+  const Eigen::Vector2d u(6.0, -4.0);
+  VectorXd x = VectorXd::Zero(arm.nx());
+  for (int n = 1; n <= 30; ++n) {
+    x = arm.step(x, u, dt, 10);
+    const double t = n * dt;
+    EXPECT_NEAR(x[nx], u[0] * (1.0 - std::exp(-t / T1)), 1e-12 * std::abs(u[0])) << "sample " << n;
+    EXPECT_NEAR(x[nx + 1], u[1] * (1.0 - std::exp(-t / T2)), 1e-12 * std::abs(u[1])) << "sample " << n;
+    const double momentum = arm.mass_matrix(x.head(nq)).row(0).dot(x.segment(nq, nq));
+    const double impulse = u[0] * (t - T1 * (1.0 - std::exp(-t / T1)));
+    EXPECT_NEAR(momentum, impulse, 1e-6 * std::abs(impulse)) << "sample " << n;
+  }
+  VectorXd y = VectorXd::Zero(arm.nx());
+  for (int n = 0; n < 5; ++n) y = arm.step(y, u, dt, 10);  // 5 dt = T1
+  EXPECT_NEAR(y[nx] / u[0], 1.0 - std::exp(-1.0), 1e-12);
+}
+
+TEST_P(ArmModes, ActuatedStepBatchEqualsStepOfEveryRow) {
+  const FlexibleArm arm(with_actuators(GetParam(), 0.05, 0.0, 2));
+  std::mt19937_64 rng(24);
+  const int n = 5;
+  FlexibleArm::RowMatrix X(n, arm.nx()), U(n, 2);
+  std::uniform_real_distribution<double> torque(-20.0, 20.0);
+  for (int i = 0; i < n; ++i) {
+    X.row(i) = random_state(arm, rng).transpose();
+    U.row(i) << torque(rng), torque(rng);
+  }
+  const FlexibleArm::RowMatrix next = arm.step_batch(X, U, 0.01, 4);
+  for (int i = 0; i < n; ++i) {
+    const VectorXd expected = arm.step(X.row(i).transpose(), U.row(i).transpose(), 0.01, 4);
+    EXPECT_TRUE((next.row(i).transpose().array() == expected.array()).all()) << "row " << i;
+  }
+}
+
 #ifdef LBMPC_COUNT_MALLOC
 TEST_P(ArmModes, ControlLoopCallsDoNotAllocate) {
-  for (const bool effects : {false, true}) {
-    const FlexibleArm arm(effects ? params_with_effects(GetParam(), 0.01, true, true) : params_with(GetParam()));
+  for (const int effects : {0, 1, 2}) {  // none, friction and gravity, those plus the actuators (the largest nx)
+    ArmParams p = effects > 0 ? params_with_effects(GetParam(), 0.01, true, true) : params_with(GetParam());
+    if (effects == 2) {
+      p.actuator_lag_1 = 0.05;
+      p.input_delay = ArmParams::kMaxInputDelay;
+    }
+    const FlexibleArm arm(p);
     ArmWorkspace ws(arm);
     std::mt19937_64 rng(9);
     const VectorXd x = random_state(arm, rng);

@@ -102,9 +102,9 @@ def test_pickle_round_trip_new_and_old_state():
     assert q == lbmpc.ArmParams(EI=18.0, n_modes=3, damping_ratio=0.02)
     for name, value in EFFECT_DEFAULTS.items():
         assert getattr(q, name) == value
-    assert len(p.__getstate__()) == 23
+    assert len(p.__getstate__()) == 26  # the base values, the effect fields, the actuator fields
     bad = lbmpc.ArmParams.__new__(lbmpc.ArmParams)
-    with pytest.raises(ValueError, match="expected a tuple of 23"):
+    with pytest.raises(ValueError, match="expected a tuple of 26"):
         bad.__setstate__(old[:11])
     state = list(p.__getstate__())
     state[12] = -1.0  # viscous_1

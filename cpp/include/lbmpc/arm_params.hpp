@@ -36,20 +36,33 @@ struct ArmParams {
   double gravity_y = 0.0;            ///< see gravity_x [m/s^2]
   double c_L1 = 0.15;                ///< distance of link 1's centre of mass from joint 1 [m], >= 0 (gravity only)
 
+  // Actuator dynamics, which give FlexibleArm hidden states (see FlexibleArm): the command u_k is applied
+  // input_delay samples late, then passes a first-order torque lag tau' = (u_applied - tau) / T_j per joint.
+  double actuator_lag_1 = 0.0;  ///< time constant T_1 of joint 1's torque lag [s], >= 0; 0 = none
+  double actuator_lag_2 = 0.0;  ///< time constant T_2 of joint 2's torque lag [s], >= 0; 0 = none
+  int input_delay = 0;          ///< delay of the command [whole samples], 0..kMaxInputDelay
+  static constexpr int kMaxInputDelay = 8;
+
   /// Any joint friction coefficient nonzero.
   bool has_friction() const;
   /// Any gravity component nonzero.
   bool has_gravity() const;
+  /// Any actuator lag time constant nonzero.
+  bool has_actuator_lag() const;
+  /// The actuator states these parameters add to FlexibleArm's state: 2 lag torques (with a lag) and 2 commands
+  /// per sample of input delay.
+  int n_actuator_states() const;
 
   /// Throws std::invalid_argument naming the first bad parameter, its allowed range and its value.
   void validate() const;
   /// Copy with every inertial and stiffness parameter (m_L1, J_L1, I_h, rhoA, EI, M_j, I_j, m_L2) scaled by
   /// (1 + level * s_i), s_i in {-1, +1} drawn from `seed` (std::mt19937_64). Lengths are not perturbed.
-  /// level in [0, 1). The friction, gravity and c_L1 fields are copied unchanged.
+  /// level in [0, 1). The friction, gravity, c_L1 and actuator fields are copied unchanged.
   ArmParams perturbed(double level, std::uint64_t seed) const;
   /// 16 hex digits (FNV-1a 64 over the parameter values and n_modes) identifying these parameters. The friction,
-  /// gravity and c_L1 fields are hashed only when one of them differs from its default, so that parameters without
-  /// these effects keep the fingerprint they had before the fields existed.
+  /// gravity and c_L1 fields, and the actuator fields, are hashed (as two groups) only when one of the group
+  /// differs from its default, so that parameters without these effects keep the fingerprint they had before the
+  /// fields existed.
   std::string fingerprint() const;
 };
 
