@@ -69,7 +69,7 @@ def test_results_hold_every_family_and_say_where_there_is_no_oracle(tmp_path):
     assert results["levels"] == friction["levels"]  # the top-level tables are the first family's
     for family in ("friction", "backlash"):
         decision = results["plants"][family]["gate"]["0.2"][0]
-        assert decision["chosen"] in ("nominal", "parametric")
+        assert decision["chosen"] in ("nominal", "physics")  # the recommended kind, or refused
     report = (tmp_path / "report.md").read_text()
     assert "| backlash | 0.2 | default trajectory | n/a (no exact oracle) |" in report
     assert (tmp_path / "plant_families.png").read_bytes()[:4] == b"\x89PNG"
