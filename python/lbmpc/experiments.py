@@ -339,7 +339,7 @@ def _run_on_ray(config: Config, tasks, out: str, address: str, bar) -> list[dict
             ray.shutdown()
 
 
-def _family_results(config: Config, family: str, outcomes: list[dict]) -> dict:
+def _family_results(outcomes: list[dict]) -> dict:
     """The tables of one plant family: "levels" (circle), "heldout" (figure eight) or "validation", each
     {level: {controller: mean entry with per_seed}, "gap_closed": summary}, with the fit and gate per seed."""
     table_of = {"default": "levels", "heldout": "heldout"}
@@ -395,7 +395,7 @@ def reproduce(config: Config, out_dir: str | os.PathLike, progress: bool = True,
     outcomes = run_tasks(config, tasks, out, workers=workers, ray_address=ray_address, progress=progress)
     by_family = {family: [o for o in outcomes if o["family"] == family] for family in families}
     results = {"config": config.as_dict(), "plant_families": list(families)}
-    results["plants"] = {family: _family_results(config, family, by_family[family]) for family in families}
+    results["plants"] = {family: _family_results(by_family[family]) for family in families}
     first = results["plants"][families[0]]
     results.update({k: v for k, v in first.items() if k in ("levels", "heldout", "validation", "fit", "references")})
     results["git_revision"] = revision
