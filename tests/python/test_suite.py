@@ -44,11 +44,9 @@ def test_parallel_and_ray_runs_give_the_sequential_results(tmp_path):
     finally:
         ray.shutdown()
     assert strip_timings(sequential) == strip_timings(on_ray)
-    # A different seed is a different plant: the comparison above can tell runs apart.
-    other = reproduce(tiny_config().with_values({"experiment": {"levels": (0.3,)}}), tmp_path / "other",
-                      progress=False, plants=plants)  # fmt: skip
-    assert other["plants"]["friction"]["levels"]["0.3"]["mpc"]["rmse"] != sequential["plants"]["friction"]["levels"][
-        "0.2"]["mpc"]["rmse"]  # fmt: skip
+    # The comparison can tell runs apart: the two families' plants give different runs.
+    runs = {f: sequential["plants"][f]["levels"]["0.2"]["mpc"]["rmse"] for f in plants}
+    assert runs["parametric"] != runs["friction"]
 
 
 def test_results_hold_every_family_and_say_where_there_is_no_oracle(tmp_path):
