@@ -64,6 +64,23 @@ VectorXd random_state(const FlexibleArm& arm, std::mt19937_64& rng, double angle
 
 double max_abs(const MatrixXd& a) { return a.cwiseAbs().maxCoeff(); }
 
+/// Central differences of step(): A_fd = d x_next / d x (step state_eps), B_fd = d x_next / d u (step input_eps).
+void central_differences(const FlexibleArm& arm, const VectorXd& x, const VectorXd& u, double dt, int substeps,
+                         double state_eps, double input_eps, MatrixXd& A_fd, MatrixXd& B_fd) {
+  A_fd.resize(arm.nx(), arm.nx());
+  B_fd.resize(arm.nx(), 2);
+  for (int k = 0; k < arm.nx(); ++k) {
+    VectorXd e = VectorXd::Zero(arm.nx());
+    e[k] = state_eps;
+    A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * state_eps);
+  }
+  for (int k = 0; k < 2; ++k) {
+    VectorXd e = VectorXd::Zero(2);
+    e[k] = input_eps;
+    B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / (2 * input_eps);
+  }
+}
+
 class ArmModes : public ::testing::TestWithParam<int> {};
 INSTANTIATE_TEST_SUITE_P(NModes, ArmModes, ::testing::Values(1, 2, 3, 4));
 
@@ -146,17 +163,8 @@ TEST_P(ArmModes, LinearizeMatchesCentralDifferencesOfStep) {
     const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
     MatrixXd A, B;
     arm.linearize(x, u, dt, substeps, A, B);
-    MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
-    for (int k = 0; k < arm.nx(); ++k) {
-      VectorXd e = VectorXd::Zero(arm.nx());
-      e[k] = eps;
-      A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
-    }
-    for (int k = 0; k < 2; ++k) {
-      VectorXd e = VectorXd::Zero(2);
-      e[k] = eps;
-      B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / (2 * eps);
-    }
+    MatrixXd A_fd, B_fd;
+    central_differences(arm, x, u, dt, substeps, eps, eps, A_fd, B_fd);
     EXPECT_LE(max_abs(A - A_fd), 1e-6 * max_abs(A_fd)) << "substeps " << substeps;
     EXPECT_LE(max_abs(B - B_fd), 1e-6 * max_abs(B_fd)) << "substeps " << substeps;
   }
@@ -293,17 +301,8 @@ TEST_P(ArmModes, LinearizeWithFrictionAndGravityMatchesCentralDifferences) {
       const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
       MatrixXd A, B;
       arm.linearize(x, u, dt, substeps, A, B);
-      MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
-      for (int k = 0; k < arm.nx(); ++k) {
-        VectorXd e = VectorXd::Zero(arm.nx());
-        e[k] = eps;
-        A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
-      }
-      for (int k = 0; k < 2; ++k) {  // B is of order dt^2 / M: a larger step keeps the rounding error small
-        VectorXd e = VectorXd::Zero(2);
-        e[k] = 1e-4;
-        B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / 2e-4;
-      }
+      MatrixXd A_fd, B_fd;  // B is of order dt^2 / M: a larger input step keeps the rounding error small
+      central_differences(arm, x, u, dt, substeps, eps, 1e-4, A_fd, B_fd);
       // Column by column: the friction and gravity columns must not hide behind the identity of A.
       for (int k = 0; k < arm.nx(); ++k) {
         EXPECT_LE((A.col(k) - A_fd.col(k)).cwiseAbs().maxCoeff(), 1e-6 * A_fd.col(k).cwiseAbs().maxCoeff())
@@ -678,17 +677,8 @@ TEST_P(ArmModes, ActuatedLinearizeMatchesCentralDifferencesOfStep) {
       const VectorXd u = (VectorXd(2) << torque(rng), torque(rng)).finished();
       MatrixXd A, B;
       arm.linearize(x, u, dt, substeps, A, B);
-      MatrixXd A_fd(arm.nx(), arm.nx()), B_fd(arm.nx(), 2);
-      for (int k = 0; k < arm.nx(); ++k) {
-        VectorXd e = VectorXd::Zero(arm.nx());
-        e[k] = eps;
-        A_fd.col(k) = (arm.step(x + e, u, dt, substeps) - arm.step(x - e, u, dt, substeps)) / (2 * eps);
-      }
-      for (int k = 0; k < 2; ++k) {
-        VectorXd e = VectorXd::Zero(2);
-        e[k] = eps;
-        B_fd.col(k) = (arm.step(x, u + e, dt, substeps) - arm.step(x, u - e, dt, substeps)) / (2 * eps);
-      }
+      MatrixXd A_fd, B_fd;
+      central_differences(arm, x, u, dt, substeps, eps, eps, A_fd, B_fd);
       const std::string label = "lag " + std::to_string(c.lag_1) + ", " + std::to_string(c.lag_2) + " delay " +
                                 std::to_string(c.delay) + " substeps " + std::to_string(substeps);
       EXPECT_LE(max_abs(A - A_fd), 1e-6 * max_abs(A_fd)) << label;
